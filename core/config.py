@@ -1,0 +1,121 @@
+"""The model's one configuration object, validated at construction."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass
+from typing import Any
+
+LATTICES = ("site", "tilted")
+BOUNDARIES = ("periodic", "open")
+DTYPES = ("float64",)
+
+
+def check_refresh(refresh: Any, name: str = "refresh") -> tuple[float, float]:
+    """Validate a refresh range ``(a, b)`` with ``0 <= a <= b <= 1``; return it as floats."""
+    try:
+        a, b = (float(v) for v in refresh)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{name} must be a pair (a, b) of numbers with 0 <= a <= b <= 1, got {refresh!r}"
+        ) from None
+    if not (math.isfinite(a) and math.isfinite(b)):
+        raise ValueError(f"{name} must be finite numbers with 0 <= a <= b <= 1, got ({a}, {b})")
+    if not (0.0 <= a <= 1.0 and 0.0 <= b <= 1.0):
+        raise ValueError(f"{name} must lie inside [0, 1] (0 <= a <= b <= 1), got ({a}, {b})")
+    if a > b:
+        raise ValueError(f"{name} must have a <= b (0 <= a <= b <= 1), got ({a}, {b})")
+    return a, b
+
+
+def check_choice(value: Any, name: str, allowed: tuple[str, ...]) -> str:
+    if value not in allowed:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, allowed))}; got {value!r}")
+    return value
+
+
+def check_size(value: Any, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | float) or value != int(value):
+        raise ValueError(f"{name} must be a whole number >= 1, got {value!r}")
+    if int(value) < 1:
+        raise ValueError(f"{name} must be >= 1, got {value!r}")
+    return int(value)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Parameters of the extremal-path model (see ``shared/MODEL.md``).
+
+    Attributes:
+        lattice: ``"site"`` (square lattice, densities on sites, 3-neighbour stencil) or
+            ``"tilted"`` (45-degree lattice, densities on bonds, 2-neighbour stencil).
+        lx: columns, the length along the shear band (a band has ``lx`` elements).
+        ly: rows, the width across the band.
+        boundary: rows ``"periodic"`` (default; tilted then needs even ``ly``) or ``"open"``.
+        rho_init: initial densities are i.i.d. ``U[rho_init, 1]`` (paper: 0).
+        refresh: ``(a, b)``; band elements are redrawn from ``U[a, b]`` (paper: ``(0, 1)``).
+        dtype: storage and arithmetic precision of the field; ``"float64"`` is the reference.
+    """
+
+    lattice: str = "site"
+    lx: int = 64
+    ly: int = 64
+    boundary: str = "periodic"
+    rho_init: float = 0.0
+    refresh: tuple[float, float] = (0.0, 1.0)
+    dtype: str = "float64"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        check_choice(self.lattice, "lattice", LATTICES)
+        check_choice(self.boundary, "boundary", BOUNDARIES)
+        check_choice(self.dtype, "dtype", DTYPES)
+        set_(self, "lx", check_size(self.lx, "lx"))
+        set_(self, "ly", check_size(self.ly, "ly"))
+        if self.lattice == "tilted" and self.boundary == "periodic" and self.ly % 2:
+            raise ValueError(
+                f"ly must be even for a periodic tilted lattice (the bond parity must match "
+                f"across the wrap), got ly={self.ly}; use an even ly or boundary='open'"
+            )
+        try:
+            rho_init = float(self.rho_init)
+        except (TypeError, ValueError):
+            raise ValueError(
+                f"rho_init must be a number in [0, 1], got {self.rho_init!r}"
+            ) from None
+        if not (0.0 <= rho_init <= 1.0):  # also rejects NaN
+            raise ValueError(f"rho_init must be a number in [0, 1], got {self.rho_init!r}")
+        set_(self, "rho_init", rho_init)
+        set_(self, "refresh", check_refresh(self.refresh))
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        """Shape of the public density array, ``(ly, lx)``."""
+        return (self.ly, self.lx)
+
+    @property
+    def n_elements(self) -> int:
+        return self.lx * self.ly
+
+    def replace(self, **changes: Any) -> ModelConfig:
+        """A copy with some fields changed (validated again)."""
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["refresh"] = list(self.refresh)
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(d) - fields
+        if unknown:
+            raise ValueError(
+                f"unknown ModelConfig field(s) {sorted(unknown)}; allowed: {sorted(fields)}"
+            )
+        d = dict(d)
+        if "refresh" in d:
+            d["refresh"] = tuple(d["refresh"])
+        return cls(**d)

@@ -1,0 +1,152 @@
+"""The public model: ``minimal_band`` and the evolving ``ShearModel``."""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _kernels as K
+from ._batch import BatchState, as_generator, refresh_array
+from .config import BOUNDARIES, LATTICES, ModelConfig, check_choice, check_refresh
+
+
+def check_density_array(rho, name: str = "rho") -> np.ndarray:
+    """Validate a public ``(Ly, Lx)`` density array: finite and non-negative."""
+    arr = np.asarray(rho)
+    if arr.ndim != 2:
+        raise ValueError(f"{name} must be a 2-D array of shape (Ly, Lx), got {arr.ndim} dimensions")
+    if arr.size == 0:
+        raise ValueError(f"{name} must have Ly >= 1 and Lx >= 1, got shape {arr.shape}")
+    if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
+        raise ValueError(f"{name} must hold real numbers, got dtype {arr.dtype}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite (no NaN or inf)")
+    if np.any(arr < 0):
+        raise ValueError(f"{name} must be non-negative (densities lie in [0, 1])")
+    return arr
+
+
+def minimal_band(
+    rho, lattice: str = "site", boundary: str = "periodic"
+) -> tuple[np.ndarray, float]:
+    """The exact minimal spanning band of a density array.
+
+    Args:
+        rho: densities, shape ``(Ly, Lx)``, finite and non-negative.
+        lattice: ``"site"`` (rows ``y-1, y, y+1`` in the next column) or ``"tilted"``
+            (bond lattice; ``(x + y)`` even rises to ``{y, y+1}``, odd falls to ``{y-1, y}``).
+        boundary: ``"periodic"`` (rows wrap) or ``"open"``.
+
+    Returns:
+        ``(ys, cost)``: ``ys[x]`` is the band's row in column ``x`` (int64, length ``Lx``) and
+        ``cost = sum_x rho[ys[x], x]`` summed left to right in float64. Ties go to the band with
+        the lexicographically smallest ``(ys[Lx-1], ..., ys[0])``.
+    """
+    check_choice(lattice, "lattice", LATTICES)
+    check_choice(boundary, "boundary", BOUNDARIES)
+    arr = check_density_array(rho)
+    ly, lx = arr.shape
+    if lattice == "tilted" and boundary == "periodic" and ly % 2:
+        raise ValueError(
+            f"a periodic tilted lattice needs an even number of rows Ly, got Ly={ly}"
+        )
+    buf = np.ascontiguousarray(arr.T, dtype=np.float64)
+    band = np.zeros(lx, np.int64)
+    bp = np.zeros((lx, ly), np.int8)
+    acc = np.zeros((2, ly), np.float64)
+    stencil = K.SITE if lattice == "site" else K.TILTED
+    cost = K.dp_band(buf, stencil, boundary == "periodic", bp, acc[0], acc[1], band)
+    return band, float(cost)
+
+
+class StepRecord(NamedTuple):
+    """Observables of one step, describing the band *before* its refresh."""
+
+    t: int
+    band: np.ndarray
+    band_density: float
+    avrho: float
+    hamming: float  # normalised d / Lx; NaN at t = 0
+
+
+class ShearModel:
+    """The evolving density field of one lattice.
+
+    ``rho`` is the field after ``t`` refreshes (a read-only ``(Ly, Lx)`` view) and ``band`` the
+    minimal band ``P*_t`` on it. ``step()`` records the observables of time ``t``, redraws the
+    band's densities from ``U[a, b]`` and finds ``P*_{t+1}``.
+
+    Randomness: one ``numpy.random.Generator`` (from ``seed``): the initial field takes
+    ``Ly * Lx`` uniforms in row-major ``(Ly, Lx)`` order, then each step takes ``Lx`` uniforms,
+    one per column. ``seed`` may be an int, a ``SeedSequence``, a ``Generator`` or None.
+    """
+
+    def __init__(self, config: ModelConfig | None = None, seed=None) -> None:
+        if config is None:
+            config = ModelConfig()
+        if not isinstance(config, ModelConfig):
+            raise ValueError(f"config must be a core.ModelConfig, got {type(config).__name__}")
+        self.config = config
+        self.rng = as_generator(seed)
+        self._state = BatchState(config, 1)
+        self._state.reset(0, self.rng)
+        self._ab = refresh_array(1, config.refresh)
+
+    # --- state -------------------------------------------------------------------------------
+    @property
+    def rho(self) -> np.ndarray:
+        """The density field, a read-only ``(Ly, Lx)`` view (copy it to keep it)."""
+        return self._state.public_field(0)
+
+    @property
+    def band(self) -> np.ndarray:
+        """The current minimal band ``P*_t`` (a copy)."""
+        return self._state.bands[0].copy()
+
+    @property
+    def t(self) -> int:
+        return int(self._state.ts[0])
+
+    @property
+    def band_density(self) -> float:
+        return float(self._state.costs[0]) / self.config.lx
+
+    @property
+    def avrho(self) -> float:
+        return self._state.avrho(0)
+
+    @property
+    def hamming(self) -> float:
+        h = self._state.hams[0]
+        return float(h) / self.config.lx if h >= 0 else float("nan")
+
+    # --- dynamics ----------------------------------------------------------------------------
+    def _ranges(self, refresh) -> np.ndarray:
+        if refresh is None:
+            return self._ab
+        return refresh_array(1, check_refresh(refresh))
+
+    def step(self, refresh: tuple[float, float] | None = None) -> StepRecord:
+        """One time step; ``refresh=(a, b)`` overrides the config's range for this step only."""
+        ab = self._ranges(refresh)
+        record = StepRecord(self.t, self.band, self.band_density, self.avrho, self.hamming)
+        u = self.rng.random((1, 1, self.config.lx))
+        self._state.advance(1, u, ab, parallel=False)
+        return record
+
+    def run(self, nsteps: int, refresh: tuple[float, float] | None = None) -> ShearModel:
+        """Advance ``nsteps`` steps without per-step records (the same trajectory as ``step``)."""
+        if isinstance(nsteps, bool) or int(nsteps) != nsteps or nsteps < 0:
+            raise ValueError(f"nsteps must be a whole number >= 0, got {nsteps!r}")
+        ab = self._ranges(refresh)
+        block = max(1, (1 << 18) // self.config.lx)
+        left = int(nsteps)
+        while left:
+            k = min(left, block)
+            self._state.advance(k, self.rng.random((1, k, self.config.lx)), ab, parallel=False)
+            left -= k
+        return self
+
+    def __repr__(self) -> str:
+        return f"ShearModel({self.config!r}, t={self.t})"
