@@ -119,9 +119,8 @@ class BatchState:
         self.ts[i] = 0
         self.hams[i] = -1
         self.costs[i] = K.dp_band(
-            self.fields[i], self.stencil, self.periodic, self.bp[i], self.acc[i, 0],
-            self.acc[i, 1], self.bands[i],
-        )  # fmt: skip
+            self.fields[i], self.stencil, self.periodic, self.bp[i], self.acc[i], self.bands[i]
+        )
 
     def advance(
         self,

@@ -57,68 +57,64 @@ def _best_pred(prev, x, y, ly, stencil, periodic):
     return best_val, best_off
 
 
-@njit(cache=True)
-def dp_band(field, stencil, periodic, bp, acc0, acc1, band):
-    """Minimal band of ``field`` (shape ``(Lx, Ly)``); writes ``band`` and returns its cost.
+@njit(cache=True, fastmath={"nnan", "ninf"})
+def dp_band(field, stencil, periodic, bp, acc, band):
+    """Minimal band of ``field`` (shape ``(Lx, Ly)``, finite); writes ``band``, returns the cost.
 
-    ``bp`` (int8, ``(Lx, Ly)``) and ``acc0``/``acc1`` (``(Ly,)``, the accumulation dtype) are
-    scratch buffers.
+    ``bp`` (int8, ``(Lx, Ly)``) and ``acc`` (``(2, Ly)``, the accumulation dtype) are scratch.
+    The interior loop is written branch-free (selects, candidates in increasing row order,
+    strict '<' so the smallest row wins ties) so that LLVM vectorises it.
     """
     lx, ly = field.shape
-    prev = acc0
-    cur = acc1
+    a0 = acc[0]
+    a1 = acc[1]
     col = field[0]
     for y in range(ly):
-        prev[y] = col[y]
+        a0[y] = col[y]
+    prev = a0
     for x in range(1, lx):
         col = field[x]
         b = bp[x]
+        if x & 1:
+            prev = a0
+            cur = a1
+        else:
+            prev = a1
+            cur = a0
         if ly <= 2:
             for y in range(ly):
                 m, k = _best_pred(prev, x, y, ly, stencil, periodic)
                 cur[y] = col[y] + m
                 b[y] = k
+            continue
+        n = ly - 2
+        if stencil == SITE:
+            for j in range(n):  # row y = j + 1
+                lo = prev[j]
+                mid = prev[j + 1]
+                hi = prev[j + 2]
+                lt = mid < lo
+                m = mid if lt else lo
+                lt2 = hi < m
+                m = hi if lt2 else m
+                cur[j + 1] = col[j + 1] + m
+                b[j + 1] = np.int8(lt2) - np.int8(not (lt or lt2))
         else:
-            m, k = _best_pred(prev, x, 0, ly, stencil, periodic)
-            cur[0] = col[0] + m
-            b[0] = k
-            m, k = _best_pred(prev, x, ly - 1, ly, stencil, periodic)
-            cur[ly - 1] = col[ly - 1] + m
-            b[ly - 1] = k
-            if stencil == SITE:
-                # Candidates in increasing row order; strict '<' keeps the smallest row on ties.
-                for y in range(1, ly - 1):
-                    m = prev[y - 1]
-                    k = -1
-                    v = prev[y]
-                    if v < m:
-                        m = v
-                        k = 0
-                    v = prev[y + 1]
-                    if v < m:
-                        m = v
-                        k = 1
-                    cur[y] = col[y] + m
-                    b[y] = k
-            else:
-                for y in range(1, ly - 1):
-                    if (x + y) & 1:
-                        m = prev[y]
-                        k = 0
-                        v = prev[y + 1]
-                        if v < m:
-                            m = v
-                            k = 1
-                    else:
-                        m = prev[y - 1]
-                        k = -1
-                        v = prev[y]
-                        if v < m:
-                            m = v
-                            k = 0
-                    cur[y] = col[y] + m
-                    b[y] = k
-        prev, cur = cur, prev
+            par = x & 1
+            for j in range(n):
+                odd = ((j + par) & 1) == 0  # (x + y) odd for row y = j + 1: rows {y, y+1}
+                lo = prev[j + 1] if odd else prev[j]
+                hi = prev[j + 2] if odd else prev[j + 1]
+                lt = hi < lo
+                cur[j + 1] = col[j + 1] + (hi if lt else lo)
+                b[j + 1] = np.int8(lt) - np.int8(not odd)
+        m, k = _best_pred(prev, x, 0, ly, stencil, periodic)
+        cur[0] = col[0] + m
+        b[0] = k
+        m, k = _best_pred(prev, x, ly - 1, ly, stencil, periodic)
+        cur[ly - 1] = col[ly - 1] + m
+        b[ly - 1] = k
+    prev = a1 if (lx - 1) & 1 else a0
     best = prev[0]
     yb = 0
     for y in range(1, ly):
@@ -269,7 +265,7 @@ def _advance_one(
         # --- find P*_{t+1}
         for x in range(lx):
             prev[x] = band[x]
-        costs[i] = dp_band(field, stencil, periodic, bp[i], acc[i, 0], acc[i, 1], band)
+        costs[i] = dp_band(field, stencil, periodic, bp[i], acc[i], band)
         d = 0
         for x in range(lx):
             if prev[x] != band[x]:

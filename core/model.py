@@ -56,7 +56,7 @@ def minimal_band(
     bp = np.zeros((lx, ly), np.int8)
     acc = np.zeros((2, ly), np.float64)
     stencil = K.SITE if lattice == "site" else K.TILTED
-    cost = K.dp_band(buf, stencil, boundary == "periodic", bp, acc[0], acc[1], band)
+    cost = K.dp_band(buf, stencil, boundary == "periodic", bp, acc, band)
     return band, float(cost)
 
 
