@@ -241,13 +241,6 @@ def _advance_one(
         if k == nsteps:
             break
         # --- per-step accumulations
-        if hist.shape[0] > 0 and hams[i] >= 0:
-            w = win_ptr[i]
-            while w < win_edges.shape[0] - 1 and t >= win_edges[w + 1]:
-                w += 1
-            win_ptr[i] = w
-            if w < win_edges.shape[0] - 1 and t >= win_edges[w]:
-                hist[i, w, hams[i]] += 1
         if act.shape[0] > 0:
             act[i, band[x0]] += 1
         # --- refresh P*_t from U[a, b]
@@ -272,6 +265,13 @@ def _advance_one(
                 d += 1
         hams[i] = d
         ts[i] = t + 1
+        if hist.shape[0] > 0:  # d of time t + 1, counted once, in the window holding t + 1
+            w = win_ptr[i]
+            while w < win_edges.shape[0] - 1 and t + 1 >= win_edges[w + 1]:
+                w += 1
+            win_ptr[i] = w
+            if w < win_edges.shape[0] - 1 and t + 1 >= win_edges[w]:
+                hist[i, w, d] += 1
 
 
 @njit(cache=True, parallel=True)
