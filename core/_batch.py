@@ -78,10 +78,21 @@ class Recording:
 
     def args(self) -> tuple:
         return (
-            self.x0, self.act, self.rec_times, self.rec_ptr, self.want_width, self.rec_scalars,
-            self.rec_act, self.snap_times, self.snap_ptr, self.snap_fields, self.snap_bands,
-            self.win_edges, self.win_ptr, self.hist,
-        )  # fmt: skip
+            self.x0,
+            self.act,
+            self.rec_times,
+            self.rec_ptr,
+            self.want_width,
+            self.rec_scalars,
+            self.rec_act,
+            self.snap_times,
+            self.snap_ptr,
+            self.snap_fields,
+            self.snap_bands,
+            self.win_edges,
+            self.win_ptr,
+            self.hist,
+        )
 
 
 class BatchState:
@@ -138,9 +149,22 @@ class BatchState:
         kernel = K.advance_parallel if parallel and self.n > 1 else K.advance_serial
         rec = self._none if rec is None else rec
         kernel(
-            nsteps, self.fields, self.bands, self.prevs, self.costs, self.totals, self.ts,
-            self.hams, u, ab, self.stencil, self.periodic, self.bp, self.acc, *rec.args(),
-        )  # fmt: skip
+            nsteps,
+            self.fields,
+            self.bands,
+            self.prevs,
+            self.costs,
+            self.totals,
+            self.ts,
+            self.hams,
+            u,
+            ab,
+            self.stencil,
+            self.periodic,
+            self.bp,
+            self.acc,
+            *rec.args(),
+        )
 
     def avrho(self, i: int) -> float:
         """Mean density off the current band (NaN when every element is on it, ``Ly = 1``)."""

@@ -89,9 +89,7 @@ class EnsembleResult:
         if name == "sigma_cum":
             return np.cumsum(self.raw("activity"), axis=-1)
         if name not in self.data:
-            raise KeyError(
-                f"observable {name!r} was not recorded; recorded: {sorted(self.data)}"
-            )
+            raise KeyError(f"observable {name!r} was not recorded; recorded: {sorted(self.data)}")
         return self.data[name]
 
     def mean(self, name: str) -> np.ndarray:
@@ -119,7 +117,9 @@ class EnsembleResult:
         """Write an ``.npz`` atomically (temp file + rename); returns the path."""
         path = Path(path)
         if path.suffix != ".npz":
-            path = path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+            path = (
+                path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
+            )
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {
             "format": FORMAT,
@@ -168,7 +168,9 @@ def load_result(path: str | os.PathLike) -> EnsembleResult:
     except FileNotFoundError:
         raise
     except Exception as e:  # zipfile.BadZipFile, KeyError, JSON errors, truncated members...
-        raise ValueError(f"{path} is not a readable shearband result (corrupt or truncated): {e}")
+        raise ValueError(
+            f"{path} is not a readable shearband result (corrupt or truncated): {e}"
+        ) from e
     if meta.get("format") != FORMAT:
         raise ValueError(f"{path}: unknown result format {meta.get('format')!r}, expected {FORMAT}")
     config = ModelConfig.from_dict(meta.pop("config"))
@@ -309,10 +311,16 @@ def run_ensemble(
             for j, rng in enumerate(rngs):
                 state.reset(j, rng)
             rec = Recording(
-                n, config, times_arr, width="width" in obs, activity="activity" in obs, x0=x0,
-                snapshot_times=snap_arr, snapshot_samples=max(0, snapshot_samples - lo),
+                n,
+                config,
+                times_arr,
+                width="width" in obs,
+                activity="activity" in obs,
+                x0=x0,
+                snapshot_times=snap_arr,
+                snapshot_samples=max(0, snapshot_samples - lo),
                 hamming_windows=win,
-            )  # fmt: skip
+            )
             ab = np.repeat(ab_one, n, axis=0)
             u = np.empty((n, block, lx))
             done = 0

@@ -48,9 +48,7 @@ def minimal_band(
     arr = check_density_array(rho)
     ly, lx = arr.shape
     if lattice == "tilted" and boundary == "periodic" and ly % 2:
-        raise ValueError(
-            f"a periodic tilted lattice needs an even number of rows Ly, got Ly={ly}"
-        )
+        raise ValueError(f"a periodic tilted lattice needs an even number of rows Ly, got Ly={ly}")
     buf = np.ascontiguousarray(arr.T, dtype=np.float64)
     band = np.zeros(lx, np.int64)
     bp = np.zeros((lx, ly), np.int8)

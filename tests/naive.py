@@ -28,9 +28,7 @@ def is_valid_band(ys, ly: int, lattice: str, boundary: str) -> bool:
     ys = list(ys)
     if any(not 0 <= y < ly for y in ys):
         return False
-    return all(
-        ys[x + 1] in successors(x, ys[x], ly, lattice, boundary) for x in range(len(ys) - 1)
-    )
+    return all(ys[x + 1] in successors(x, ys[x], ly, lattice, boundary) for x in range(len(ys) - 1))
 
 
 def band_cost(rho, ys) -> float:

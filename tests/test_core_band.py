@@ -7,8 +7,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
-import core
 from naive import (
     all_bands,
     band_cost,
@@ -16,6 +14,8 @@ from naive import (
     is_valid_band,
     naive_band,
 )
+
+import core
 
 LATTICES = [("site", "periodic"), ("site", "open"), ("tilted", "periodic"), ("tilted", "open")]
 
@@ -78,7 +78,9 @@ def test_uniform_field_tie_is_the_all_zero_band_when_allowed(lattice, boundary):
     assert cost == 0.5 * lx
     # the smallest reversed sequence: ys[Lx-1] = 0, then the smallest row reachable backwards
     assert ys[-1] == 0
-    np.testing.assert_array_equal(ys, brute_force_band(np.full((ly, lx), 0.5), lattice, boundary)[0])
+    np.testing.assert_array_equal(
+        ys, brute_force_band(np.full((ly, lx), 0.5), lattice, boundary)[0]
+    )
 
 
 @st.composite
@@ -88,9 +90,7 @@ def _fields(draw):
     if not _shape_ok(ly, lattice, boundary):
         ly += 1
     lx = draw(st.integers(1, 6))
-    rho = draw(
-        arrays(np.float64, (ly, lx), elements=st.floats(0, 1, allow_nan=False, width=64))
-    )
+    rho = draw(arrays(np.float64, (ly, lx), elements=st.floats(0, 1, allow_nan=False, width=64)))
     return rho, lattice, boundary
 
 
@@ -116,8 +116,9 @@ def test_first_band_density_on_tilted_lattice_is_about_0_22():
 
 def test_site_lattice_first_band_is_lower_than_tilted():
     """Three predecessors instead of two: the site lattice's ground state is cheaper."""
-    site = np.mean([core.ShearModel(core.ModelConfig(lx=64, ly=64), seed=s).band_density
-                    for s in range(50)])  # fmt: skip
+    site = np.mean(
+        [core.ShearModel(core.ModelConfig(lx=64, ly=64), seed=s).band_density for s in range(50)]
+    )
     assert 0.05 < site < 0.2
 
 

@@ -6,18 +6,22 @@ import math
 
 import numpy as np
 import pytest
+from naive import naive_band, naive_rollout
 
 import core
-from naive import naive_band, naive_rollout
 
 AVRHO_TOL = 1e-12  # float tolerance of "avrho never decreases" (running sum is compensated)
 
 
 @pytest.mark.parametrize(
     "lattice,boundary,shape",
-    [("site", "periodic", (9, 13)), ("site", "open", (7, 8)), ("tilted", "periodic", (8, 11)),
-     ("tilted", "open", (5, 12))],
-)  # fmt: skip
+    [
+        ("site", "periodic", (9, 13)),
+        ("site", "open", (7, 8)),
+        ("tilted", "periodic", (8, 11)),
+        ("tilted", "open", (5, 12)),
+    ],
+)
 def test_model_trajectory_equals_naive_python_rollout(lattice, boundary, shape):
     ly, lx = shape
     cfg = core.ModelConfig(lattice=lattice, lx=lx, ly=ly, boundary=boundary, refresh=(0.1, 0.9))
@@ -102,7 +106,9 @@ def test_rho_is_a_read_only_view():
 def test_sigma_cum_top_equals_t_and_hamming_is_normalised():
     cfg = core.ModelConfig(lattice="tilted", lx=16, ly=16)
     r = core.run_ensemble(cfg, 500, 4, seed=2, observables=("sigma_cum", "hamming", "width"))
-    np.testing.assert_array_equal(r.raw("sigma_cum")[:, :, -1], np.broadcast_to(r.times, (4, r.times.size)))
+    np.testing.assert_array_equal(
+        r.raw("sigma_cum")[:, :, -1], np.broadcast_to(r.times, (4, r.times.size))
+    )
     h = r.raw("hamming")
     assert np.all(np.isnan(h[:, 0]))
     assert np.all((h[:, 1:] >= 0) & (h[:, 1:] <= 1))
@@ -113,9 +119,16 @@ def test_sigma_cum_top_equals_t_and_hamming_is_normalised():
 def test_ensemble_sample_equals_single_run_with_its_seed(lattice):
     cfg = core.ModelConfig(lattice=lattice, lx=12, ly=10, rho_init=0.2)
     times = [0, 1, 5, 17, 100, 301]
-    r = core.run_ensemble(cfg, 301, 5, seed=7, observables=("avrho", "band_density", "hamming",
-                          "activity", "snapshots"), times=times, snapshot_times=[3, 301],
-                          snapshot_samples=5)  # fmt: skip
+    r = core.run_ensemble(
+        cfg,
+        301,
+        5,
+        seed=7,
+        observables=("avrho", "band_density", "hamming", "activity", "snapshots"),
+        times=times,
+        snapshot_times=[3, 301],
+        snapshot_samples=5,
+    )
     np.testing.assert_array_equal(r.times, times)
     for i in (0, 3):
         m = core.ShearModel(cfg, seed=core.sample_seeds(7, 5)[i])
@@ -159,8 +172,14 @@ def test_default_times_are_log_spaced_and_explicit_times_are_honoured():
 
 
 def test_hamming_histogram_counts_every_step_in_its_window():
-    r = core.run_ensemble(core.ModelConfig(lx=8, ly=8), 200, 3, seed=0,
-                          observables=("hamming_hist",), hamming_windows=[1, 50, 201])  # fmt: skip
+    r = core.run_ensemble(
+        core.ModelConfig(lx=8, ly=8),
+        200,
+        3,
+        seed=0,
+        observables=("hamming_hist",),
+        hamming_windows=[1, 50, 201],
+    )
     h = r.raw("hamming_hist")
     assert h.shape == (3, 2, 9)
     np.testing.assert_array_equal(h.sum(axis=-1), [[49, 151]] * 3)
@@ -169,8 +188,14 @@ def test_hamming_histogram_counts_every_step_in_its_window():
 
 
 def test_result_save_load_round_trip_and_corrupt_file(tmp_path):
-    r = core.run_ensemble(core.ModelConfig(lattice="tilted", lx=8, ly=8), 40, 3, seed=4,
-                          observables=("avrho", "hamming", "snapshots"), command="test")  # fmt: skip
+    r = core.run_ensemble(
+        core.ModelConfig(lattice="tilted", lx=8, ly=8),
+        40,
+        3,
+        seed=4,
+        observables=("avrho", "hamming", "snapshots"),
+        command="test",
+    )
     p = r.save(tmp_path / "res.npz")
     q = core.load_result(p)
     assert q.config == r.config and q.seed == 4 and q.steps == 40 and q.samples == 3

@@ -1,0 +1,1 @@
+"""PPO baselines for ShearBand-v0 (stable-baselines3, torch)."""
