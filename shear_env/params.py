@@ -1,0 +1,207 @@
+"""The environment's parameters, the action encoding and the reward: pure functions of arrays.
+
+One frozen ``EnvParams`` holds everything ``ShearBand-v0`` is built from (the model's
+``core.ModelConfig`` and the task); it is validated once, at construction. The single
+env and the native vector env share these functions, so both compute identical numbers.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from core import ModelConfig
+
+TASKS = ("stress_limit", "shear_work")
+ACTION_MODES = ("center_width", "endpoints", "paper")
+
+
+def _check_real(value: Any, name: str, lo: float, hi: float = math.inf) -> float:
+    """``value`` as a float in ``[lo, hi]`` (finite), or a ValueError naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise ValueError(f"{name} must be a real number in [{lo}, {hi}], got {value!r}")
+    v = float(value)
+    if not (math.isfinite(v) and lo <= v <= hi):
+        raise ValueError(f"{name} must be a finite number in [{lo}, {hi}], got {value!r}")
+    return v
+
+
+# The model's defaults the environment overrides: a small lattice, for RL on a laptop.
+ENV_MODEL_DEFAULTS: dict[str, Any] = {"lx": 16, "ly": 16}
+
+
+def _default_model() -> ModelConfig:
+    return ModelConfig(**ENV_MODEL_DEFAULTS)
+
+
+@dataclass(frozen=True)
+class EnvParams:
+    """Parameters of ``ShearBand-v0``: the model and the task.
+
+    Attributes:
+        model: the ``core.ModelConfig`` (default 16 x 16, otherwise the core's defaults; its
+            ``refresh`` is used only by ``action_mode="paper"``); ``ly >= 2``.
+        task: ``"stress_limit"`` (default) or ``"shear_work"``; see the env's Rewards section.
+        stress_limit: the shear-stress limit of ``stress_limit``, in [0, 1].
+        stress_penalty: reward lost per unit of stress above the limit (``stress_limit``), >= 0.
+        work_cost: reward lost per unit of shear work (``shear_work``), >= 0.
+        band_channel: add the current band as a second observation channel.
+        action_mode: ``"center_width"`` (default), ``"endpoints"`` or ``"paper"`` (the action is
+            ignored and every refresh uses ``model.refresh``).
+    """
+
+    model: ModelConfig = field(default_factory=_default_model)
+    task: str = "stress_limit"
+    stress_limit: float = 0.5
+    stress_penalty: float = 10.0
+    work_cost: float = 0.03
+    band_channel: bool = True
+    action_mode: str = "center_width"
+
+    def __post_init__(self) -> None:
+        set_ = object.__setattr__
+        if not isinstance(self.model, ModelConfig):
+            raise ValueError(f"config must be a core.ModelConfig, got {type(self.model).__name__}")
+        if self.model.ly < 2:
+            raise ValueError(
+                f"ly must be >= 2 for the environment (the mean density off the band, avrho, "
+                f"needs elements off the band), got ly={self.model.ly}"
+            )
+        for name, allowed in (("task", TASKS), ("action_mode", ACTION_MODES)):
+            value = getattr(self, name)
+            if not isinstance(value, str) or value not in allowed:
+                raise ValueError(
+                    f"{name} must be one of {', '.join(map(repr, allowed))}; got {value!r}"
+                )
+        set_(self, "stress_limit", _check_real(self.stress_limit, "stress_limit", 0.0, 1.0))
+        set_(self, "stress_penalty", _check_real(self.stress_penalty, "stress_penalty", 0.0))
+        set_(self, "work_cost", _check_real(self.work_cost, "work_cost", 0.0))
+        if not isinstance(self.band_channel, bool | np.bool_):
+            raise ValueError(f"band_channel must be True or False, got {self.band_channel!r}")
+        set_(self, "band_channel", bool(self.band_channel))
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> EnvParams:
+        """Build from the env's keyword arguments: any ``core.ModelConfig`` field, or
+        ``config=ModelConfig(...)`` (not both), and the task's fields.
+
+        An unknown name raises a ValueError listing the allowed ones.
+        """
+        model_names = [f.name for f in dataclasses.fields(ModelConfig)]
+        own = [f.name for f in dataclasses.fields(cls) if f.name != "model"]
+        unknown = sorted(set(kwargs) - set(model_names) - set(own) - {"config"})
+        if unknown:
+            raise ValueError(
+                f"unknown keyword argument(s) {unknown} for ShearBand-v0; allowed: "
+                f"{', '.join(model_names + own)}, config (plus render_mode, render_scale, and "
+                f"for the vector env num_envs, max_episode_steps, autoreset_mode)"
+            )
+        model_kw = {k: kwargs.pop(k) for k in model_names if k in kwargs}
+        config = kwargs.pop("config", None)
+        if config is not None:
+            if model_kw:
+                raise ValueError(
+                    f"pass either config=ModelConfig(...) or its fields, not both; got config "
+                    f"and {sorted(model_kw)}"
+                )
+            return cls(model=config, **kwargs)
+        return cls(model=ModelConfig(**{**ENV_MODEL_DEFAULTS, **model_kw}), **kwargs)
+
+    @property
+    def lx(self) -> int:
+        return self.model.lx
+
+    @property
+    def ly(self) -> int:
+        return self.model.ly
+
+    @property
+    def n_channels(self) -> int:
+        return 2 if self.band_channel else 1
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        return (self.n_channels, self.ly, self.lx)
+
+    @property
+    def noop_action(self) -> np.ndarray:
+        """The action whose refresh range is exactly the paper's ``(0.0, 1.0)``."""
+        mode = "center_width" if self.action_mode == "paper" else self.action_mode
+        return action_from_refresh(0.0, 1.0, mode)
+
+
+def check_actions(actions: Any, n: int | None) -> np.ndarray:
+    """Actions as a float64 ``(n, 2)`` array (``n=None``: one action of shape ``(2,)``).
+
+    Raises ValueError for a wrong shape, a non-numeric value, NaN or infinity.
+    """
+    what = "action" if n is None else "actions"
+    want = (2,) if n is None else (n, 2)
+    try:
+        x = np.asarray(actions, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(
+            f"{what} must be a numeric array of shape {want}, got {actions!r}"
+        ) from None
+    if x.shape != want:
+        raise ValueError(f"{what} must have shape {want}, got shape {x.shape}")
+    if not np.isfinite(x).all():
+        bad = np.argwhere(~np.isfinite(x.reshape(-1, 2)).all(axis=1)).ravel()
+        where = "" if n is None else f" (sub-env(s) {bad.tolist()})"
+        raise ValueError(f"{what} must be finite, got NaN or inf{where}: {x.tolist()}")
+    return x.reshape(-1, 2)
+
+
+def refresh_from_action(x: np.ndarray, mode: str, out: np.ndarray | None = None) -> np.ndarray:
+    """Map actions ``x`` (float64, ``(n, 2)``, finite) to refresh ranges ``(a, b)``, ``(n, 2)``.
+
+    Values outside ``[-1, 1]`` are clipped first. ``center_width``: ``m = (x0 + 1) / 2`` is the
+    centre, ``f = (x1 + 1) / 2`` the width as a fraction of the widest range centred on ``m``:
+    ``a = m - f * min(m, 1 - m)``, ``b = m + f * min(m, 1 - m)``. ``endpoints``: ``(x0 + 1) / 2``
+    and ``(x1 + 1) / 2``, sorted. Both give ``0 <= a <= b <= 1`` in floating point, and the
+    paper's ``(0, 1)`` exactly for ``(0, 1)`` resp. ``(-1, 1)``.
+    """
+    x = np.clip(x, -1.0, 1.0)
+    if out is None:
+        out = np.empty_like(x)
+    u0 = (x[:, 0] + 1.0) * 0.5
+    u1 = (x[:, 1] + 1.0) * 0.5
+    if mode == "center_width":
+        r = u1 * np.minimum(u0, 1.0 - u0)  # <= min(m, 1 - m) after rounding, as u1 <= 1
+        np.subtract(u0, r, out=out[:, 0])
+        np.add(u0, r, out=out[:, 1])
+    elif mode == "endpoints":
+        np.minimum(u0, u1, out=out[:, 0])
+        np.maximum(u0, u1, out=out[:, 1])
+    else:
+        raise ValueError(f"action_mode {mode!r} has no action mapping")
+    return out
+
+
+def action_from_refresh(a: float, b: float, mode: str) -> np.ndarray:
+    """An action (float32, shape ``(2,)``) whose refresh range is ``(a, b)``, up to rounding."""
+    a, b = float(a), float(b)
+    if not (0.0 <= a <= b <= 1.0):
+        raise ValueError(f"the refresh range must satisfy 0 <= a <= b <= 1, got ({a}, {b})")
+    if mode == "center_width":
+        m = 0.5 * (a + b)
+        half = min(m, 1.0 - m)
+        f = 0.0 if half == 0.0 else min(1.0, 0.5 * (b - a) / half)
+        x = (2.0 * m - 1.0, 2.0 * f - 1.0)
+    elif mode == "endpoints":
+        x = (2.0 * a - 1.0, 2.0 * b - 1.0)
+    else:
+        raise ValueError(f"action_mode must be 'center_width' or 'endpoints', got {mode!r}")
+    return np.array(x, dtype=np.float32)
+
+
+def reward(params: EnvParams, compaction: np.ndarray, stress: np.ndarray) -> np.ndarray:
+    """The task's reward from the step's compaction ``c_t`` and the new band's stress (arrays)."""
+    if params.task == "stress_limit":
+        excess = np.maximum(stress - params.stress_limit, 0.0)
+        return compaction - params.stress_penalty * excess
+    return compaction - params.work_cost * stress

@@ -1,0 +1,476 @@
+"""``ShearBand-v0``: the extremal-path model of sheared granular matter as a Gymnasium env.
+
+The single env (``ShearBandEnv``) and the native batched vector env (``ShearBandVectorEnv``)
+live here, as Gymnasium's cart-pole does; ``shear_env/__init__.py`` registers both under one id.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.error import DependencyNotInstalled
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from ._engine import _Engine, _UniformStreams
+from .params import EnvParams, check_actions
+
+ENV_ID = "ShearBand-v0"
+MAX_EPISODE_STEPS = 256
+RENDER_FPS = 30
+
+
+def _check_render(render_mode: Any, modes: list[str], render_scale: Any) -> int:
+    if render_mode is not None and render_mode not in modes:
+        raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
+    if isinstance(render_scale, bool) or not isinstance(render_scale, int | np.integer):
+        raise ValueError(f"render_scale must be a whole number >= 1, got {render_scale!r}")
+    if render_scale < 1:
+        raise ValueError(f"render_scale must be >= 1, got {render_scale!r}")
+    return int(render_scale)
+
+
+def _check_no_options(options: dict[str, Any] | None) -> None:
+    if options:
+        raise ValueError(f"ShearBand-v0 takes no reset options, got {sorted(options)}")
+
+
+def _check_seed(seed: Any) -> int | None:
+    if seed is None or (isinstance(seed, int | np.integer) and not isinstance(seed, bool)):
+        if seed is not None and seed < 0:
+            raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
+        return None if seed is None else int(seed)
+    raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
+
+
+class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
+    """
+    ## Description
+
+    The extremal-path model of a sheared loose granular packing (Torok, Krishnamurthy, Kertesz,
+    Roux, "Shearing of loose granular materials: a statistical mesoscopic model"; conventions in
+    ``shared/MODEL.md``). A density field ``rho[y, x]`` in ``[0, 1]`` fills an ``Ly x Lx``
+    lattice. Shear localises on the weakest path across the sample, the band ``P*`` spanning
+    ``x = 0 ... Lx-1`` with the smallest total density; each time step the grains on ``P*`` are
+    rearranged, i.e. every band element gets a fresh density drawn from ``U[a, b]``, and the band
+    is searched again on the new field. The paper fixes ``[a, b] = [0, 1]``; here the agent
+    chooses the refresh range each step, i.e. how the shear band re-packs (a vibration or a
+    confining-pressure protocol, in laboratory terms), and is paid for compacting the material
+    without letting the shear stress (the band's density) run away.
+
+    ## Action Space
+
+    A ``Box(-1, 1, (2,), float32)`` action ``x`` sets the refresh range ``0 <= a <= b <= 1``.
+    Values outside ``[-1, 1]`` are clipped to it; NaN or infinity raise ``ValueError``.
+
+    | action_mode              | mapping                                                        |
+    |--------------------------|----------------------------------------------------------------|
+    | `"center_width"` default | `m = (x0+1)/2`, `f = (x1+1)/2`, `a, b = m -+ f*min(m, 1-m)`    |
+    | `"endpoints"`            | `(x0+1)/2` and `(x1+1)/2`, sorted into `a <= b`                |
+    | `"paper"`                | the action is ignored; every refresh uses ``refresh``          |
+
+    In ``center_width``, ``x0`` sets the mean density of the re-packed band and ``x1`` its
+    spread (``-1``: deterministic, ``+1``: the widest range with that mean). Both mappings are
+    exact in float64 at the paper's range: ``env.unwrapped.noop_action`` (``[0, 1]`` resp.
+    ``[-1, 1]``) gives ``(a, b) = (0.0, 1.0)`` bit for bit, so no-op steps reproduce
+    ``core.ShearModel`` exactly. ``shear_env.refresh_from_action`` and
+    ``shear_env.action_from_refresh`` convert between the two.
+
+    ## Observation Space
+
+    ``Box(0, 1, (C, Ly, Lx), float32)``, channel-first. Channel 0 is the density field
+    ``rho[y, x]`` (``x`` along the band, ``y`` across it). With ``band_channel=True`` (default)
+    channel 1 is 1.0 on the current band ``P*_t`` (where the next refresh will happen) and 0.0
+    elsewhere; otherwise ``C = 1``.
+
+    ## Rewards
+
+    With ``S_off = sum(rho) - S(P*)``, the mass off the current band, and ``sigma = S(P*)/Lx``
+    the band's mean density after the step (``band_density``; the shear stress up to a constant,
+    i.e. the force the machine must supply for the next shear increment), each step's
+    compaction is
+
+        c_t = (S_off(t+1) - S_off(t)) / Lx = (Ly - 1) * (avrho(t+1) - avrho(t)),  0 <= c_t <= 1
+
+    (the density gained by the bulk, counted in band-fulls; it is never negative because the
+    refreshed old band is itself a candidate path). The ``task`` keyword picks the reward:
+
+    - ``"stress_limit"`` (default), densify under a stress limit:
+      ``r_t = c_t - stress_penalty * max(0, sigma(t+1) - stress_limit)``. A shear cell has a
+      torque limit: compact the packing as much as possible while the stress needed to keep
+      shearing stays below ``stress_limit`` (default 0.5, the paper's steady-state band density).
+      Refreshing with ``[1, 1]`` compacts fastest but makes the weakest path strong, so the
+      stress soars; refreshing low keeps the stress down but stops the compaction.
+    - ``"shear_work"``, compaction against shear work: ``r_t = c_t - work_cost * sigma(t+1)``.
+      One step is one unit of shear displacement, so ``sigma`` is the work it costs; the
+      return is the total compaction minus ``work_cost`` times the total shear work (the
+      difference, not the ratio, so the reward stays finite when the stress vanishes).
+
+    Rewards are finite (``c_t`` in ``[0, 1]``, the penalty at most ``stress_penalty`` resp.
+    ``work_cost``). No constant action solves either task: on 16 x 16 with the defaults the
+    best constant ranges are beaten by simple feedback rules (``shear_env.policies``; the
+    numbers are in ``docs/env.md``).
+
+    ## Starting State
+
+    ``rho`` i.i.d. ``U[rho_init, 1]`` (default ``rho_init = 0``), drawn from ``self.np_random``
+    (``Ly * Lx`` uniforms, row-major), and its minimal band ``P*_0``. Each step then takes
+    ``Lx`` uniforms, one per column: exactly ``core.ShearModel(config, seed=s)``'s stream after
+    ``reset(seed=s)``.
+
+    ## Episode End
+
+    No task terminates. Episodes are truncated after ``max_episode_steps`` steps (256 as
+    registered, i.e. the field refreshed ``Ly`` times over for 16 x 16).
+
+    ## Arguments
+
+    ``gym.make("shear_env:ShearBand-v0", **kwargs)`` (or ``gym.make("ShearBand-v0")`` after
+    ``import shear_env``) with:
+
+    | keyword          | default          | meaning                                              |
+    |------------------|------------------|------------------------------------------------------|
+    | `lattice`        | `"site"`         | `"site"` or `"tilted"` (see `core.ModelConfig`)       |
+    | `lx`, `ly`       | `16`, `16`       | columns (band length) and rows; `ly >= 2`            |
+    | `boundary`       | `"periodic"`     | rows `"periodic"` or `"open"`                        |
+    | `rho_init`       | `0.0`            | initial densities `U[rho_init, 1]`                   |
+    | `refresh`        | `(0.0, 1.0)`     | the fixed range of `action_mode="paper"`             |
+    | `dtype`          | `"float64"`      | the field's precision (`core.ModelConfig.dtype`)     |
+    | `task`           | `"stress_limit"` | `"stress_limit"` or `"shear_work"`                   |
+    | `stress_limit`   | `0.5`            | the stress limit of `stress_limit`, in [0, 1]        |
+    | `stress_penalty` | `10.0`           | reward per unit of stress over the limit, >= 0       |
+    | `work_cost`      | `0.03`           | reward per unit of shear work (`shear_work`), >= 0   |
+    | `band_channel`   | `True`           | add the band as observation channel 1                |
+    | `action_mode`    | `"center_width"` | `"center_width"`, `"endpoints"` or `"paper"`         |
+    | `render_mode`    | `None`           | `"rgb_array"` or `"human"` (matplotlib)              |
+    | `render_scale`   | `8`              | pixels per lattice cell in `rgb_array` frames         |
+    | `max_episode_steps` | `256`         | `gym.make`'s time limit                              |
+
+    Bad values raise ``ValueError`` naming the keyword. ``info`` (from ``reset`` and ``step``)
+    describes the current state: ``t`` (steps since reset), ``band`` (``P*_t``, int64 rows,
+    length ``Lx``), ``band_density`` (``sigma``), ``avrho`` (mean density off the band) and
+    ``hamming`` (columns where ``P*_t`` and ``P*_{t-1}`` differ, over ``Lx``; NaN at ``t = 0``).
+    ``render()`` in ``"rgb_array"`` mode returns a uint8 ``(Ly*s, Lx*s, 3)`` grey density map
+    (white = dense) with the band in red.
+
+    ``gym.make_vec("ShearBand-v0", num_envs=N)`` returns ``ShearBandVectorEnv``, one numba call
+    stepping all N lattices; sub-env ``i`` behaves exactly like a single env reset with seed
+    ``seed + i``.
+
+    ## Version History
+
+    * v0: Initial version.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+
+    def __init__(
+        self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
+    ) -> None:
+        self.params = EnvParams.from_kwargs(**kwargs)
+        self.render_scale = _check_render(render_mode, self.metadata["render_modes"], render_scale)
+        self.render_mode = render_mode
+        p = self.params
+        self.observation_space = spaces.Box(0.0, 1.0, shape=p.obs_shape, dtype=np.float32)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.noop_action = p.noop_action
+        self._engine = _Engine(p, 1, parallel=False)
+        self._started = False
+        self._fig = None
+
+    @property
+    def config(self):
+        """The model's ``core.ModelConfig``."""
+        return self.params.model
+
+    def reset(
+        self, *, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        _check_no_options(options)
+        self._engine.state.reset(0, self.np_random)
+        self._started = True
+        if self.render_mode == "human":
+            self.render()
+        return self._engine.observe()[0], self._info()
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        if self.params.action_mode != "paper":
+            self._engine.set_actions(check_actions(action, None))
+        self.np_random.random(out=self._engine.u)
+        r = self._engine.advance()
+        if self.render_mode == "human":
+            self.render()
+        return self._engine.observe()[0], float(r[0]), False, False, self._info()
+
+    def _info(self) -> dict[str, Any]:
+        s = self._engine.stats()
+        return {
+            "t": int(s["t"][0]),
+            "band": s["band"][0],
+            "band_density": float(s["band_density"][0]),
+            "avrho": float(s["avrho"][0]),
+            "hamming": float(s["hamming"][0]),
+        }
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() without a render_mode; pass render_mode='rgb_array' or 'human', e.g. "
+                f'gym.make("{ENV_ID}", render_mode="rgb_array")'
+            )
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        if self.render_mode == "rgb_array":
+            return self._engine.rgb(0, self.render_scale)
+        self._render_human()
+        return None
+
+    def _render_human(self) -> None:
+        try:
+            import matplotlib.pyplot as plt
+        except ImportError as e:
+            raise DependencyNotInstalled(
+                'render_mode="human" needs matplotlib: pip install matplotlib'
+            ) from e
+        frame = self._engine.rgb(0, 1)
+        s = self._engine.stats()
+        title = (
+            f"t = {int(s['t'][0])}   band density = {s['band_density'][0]:.3f}   "
+            f"<rho> = {s['avrho'][0]:.3f}"
+        )
+        if self._fig is None:
+            plt.ion()
+            self._fig, self._ax = plt.subplots(figsize=(5, 5 * self.params.ly / self.params.lx))
+            self._im = self._ax.imshow(frame, interpolation="nearest")
+            self._ax.set_xlabel("x (along the band)")
+            self._ax.set_ylabel("y")
+        else:
+            self._im.set_data(frame)
+        self._ax.set_title(title, fontsize=9)
+        self._fig.canvas.draw_idle()
+        plt.pause(1.0 / self.metadata["render_fps"])
+
+    def close(self) -> None:
+        if self._fig is not None:
+            import matplotlib.pyplot as plt
+
+            plt.close(self._fig)
+            self._fig = None
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = self.__dict__.copy()
+        for k in ("_fig", "_ax", "_im"):  # a live figure does not pickle; a new one is drawn
+            state.pop(k, None)
+        state["_fig"] = None
+        return state
+
+
+class ShearBandVectorEnv(VectorEnv):
+    """``num_envs`` independent ``ShearBand-v0`` lattices stepped by one numba call.
+
+    The spaces, rewards and info are those of ``ShearBandEnv`` (see its docstring), batched:
+    observations ``(num_envs, C, Ly, Lx)`` float32, actions ``(num_envs, 2)``, and every info
+    key an array over the sub-envs with its ``_key`` mask. ``reset(seed=s)`` seeds sub-env
+    ``i`` with ``s + i`` (or ``seed[i]`` from a list); sub-env ``i`` then sees exactly the
+    uniforms of ``ShearBandEnv`` reset with that seed, also across automatic resets, so it
+    reproduces that env (with its time limit) step for step.
+
+    Args:
+        num_envs: the number of lattices, >= 1.
+        max_episode_steps: truncate each sub-env's episode after this many steps (None: never).
+        autoreset_mode: ``AutoresetMode.NEXT_STEP`` (default; a finished sub-env is reset by
+            the next ``step``, which ignores its action and returns its reset observation with
+            reward 0), ``SAME_STEP`` (reset within the step that ended it; the last observation
+            and info are in ``info["final_obs"]``, ``info["final_info"]``) or ``DISABLED`` (reset
+            with ``reset(options={"reset_mask": mask})``).
+        render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
+        render_scale, **kwargs: as for ``ShearBandEnv``.
+    """
+
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = MAX_EPISODE_STEPS,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+        render_scale: int = 8,
+        **kwargs: Any,
+    ) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int | np.integer)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a whole number >= 1 or None, got {max_episode_steps!r}"
+            )
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]} or an "
+                f"AutoresetMode, got {autoreset_mode!r}"
+            ) from None
+        self.params = EnvParams.from_kwargs(**kwargs)
+        self.render_scale = _check_render(render_mode, self.metadata["render_modes"], render_scale)
+        self.render_mode = render_mode
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
+
+        p = self.params
+        self.single_observation_space = spaces.Box(0.0, 1.0, shape=p.obs_shape, dtype=np.float32)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.noop_action = p.noop_action
+
+        self._engine = _Engine(p, self.num_envs, parallel=True)
+        self._streams = _UniformStreams(self.num_envs, p.lx)
+        self._autoreset = np.zeros(self.num_envs, np.bool_)
+        self._started = False
+
+    @property
+    def config(self):
+        """The model's ``core.ModelConfig``."""
+        return self.params.model
+
+    # --- reset -----------------------------------------------------------------------------
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        n = self.num_envs
+        if seed is None or isinstance(seed, int | np.integer):
+            first = _check_seed(seed)
+            seeds = [None if first is None else first + i for i in range(n)]
+            if first is not None:
+                super().reset(seed=first)
+        else:
+            seeds = [_check_seed(s) for s in seed]
+            if len(seeds) != n:
+                raise ValueError(f"a seed list needs num_envs={n} entries, got {len(seeds)}")
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        _check_no_options(options)
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape ({n},) with at least "
+                    f"one True entry, got {mask!r}"
+                )
+        idx = range(n) if mask is None else np.flatnonzero(mask)
+        for i in idx:
+            self._reset_one(i, seeds[i])
+        self._autoreset[idx] = False
+        self._started = True
+        return self._engine.observe(), self._vector_info(self._engine.stats(), mask)
+
+    def _reset_one(self, i: int, seed: int | None = None) -> None:
+        if seed is not None or self._streams.gens[i] is None:
+            self._streams.seed(i, seeding.np_random(seed)[0])
+        self._engine.state.reset(i, self._streams.view(i))
+
+    # --- step ------------------------------------------------------------------------------
+    def step(
+        self, actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        obs, rewards, term, trunc, stats, final = self._step(actions)
+        infos = self._vector_info(stats)
+        if final is not None:
+            done, final_obs, final_stats = final
+            fo = np.full(self.num_envs, None, dtype=object)
+            for k, i in enumerate(np.flatnonzero(done)):
+                fo[i] = final_obs[k]
+            infos["final_obs"], infos["_final_obs"] = fo, done.copy()
+            infos["final_info"], infos["_final_info"] = self._vector_info(final_stats, done), done
+        return obs, rewards, term, trunc, infos
+
+    def _step(self, actions: np.ndarray):
+        """The step as arrays: obs, rewards, terminated, truncated, stats, final.
+
+        ``final`` is None, or for ``SAME_STEP`` when some sub-envs ended, ``(done, obs[done],
+        stats)``: their last observations and their last stats (full arrays) before the reset.
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        eng = self._engine
+        if self.params.action_mode != "paper":
+            eng.set_actions(check_actions(actions, self.num_envs))
+        pending = None
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
+            pending = self._autoreset.copy()
+        self._streams.next_rows(eng.u, skip=pending)
+        rewards = eng.advance()
+        terminated = np.zeros(self.num_envs, np.bool_)
+        if self.max_episode_steps is None:
+            truncated = np.zeros(self.num_envs, np.bool_)
+        else:
+            truncated = eng.state.ts >= self.max_episode_steps
+        if pending is not None:  # these were stepped for nothing; their reset replaces it
+            for i in np.flatnonzero(pending):
+                self._reset_one(i)
+            rewards[pending] = 0.0
+            truncated[pending] = False
+        obs, stats, final = eng.observe(), eng.stats(), None
+        done = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            final = (done, obs[done], stats)
+            for i in np.flatnonzero(done):
+                self._reset_one(i)
+            obs, stats = eng.observe(), eng.stats()
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = done
+        return obs, rewards, terminated, truncated, stats, final
+
+    def _vector_info(
+        self, stats: dict[str, np.ndarray], mask: np.ndarray | None = None
+    ) -> dict[str, Any]:
+        """Gymnasium's vector info: each key an array (0 where ``mask`` is False) and ``_key``."""
+        infos: dict[str, Any] = {}
+        if mask is None:
+            for k, v in stats.items():
+                infos[k] = v
+                infos["_" + k] = np.ones(self.num_envs, np.bool_)
+            return infos
+        for k, v in stats.items():
+            w = np.zeros_like(v)
+            w[mask] = v[mask]
+            infos[k] = w
+            infos["_" + k] = mask.copy()
+        return infos
+
+    # --- the rest --------------------------------------------------------------------------
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if self.render_mode is None:
+            gym.logger.warn(
+                "render() without a render_mode; pass render_mode='rgb_array', e.g. "
+                f'gym.make_vec("{ENV_ID}", num_envs=4, render_mode="rgb_array")'
+            )
+            return None
+        if not self._started:
+            raise RuntimeError("call reset() before render()")
+        return tuple(self._engine.rgb(i, self.render_scale) for i in range(self.num_envs))
+
+    def __repr__(self) -> str:
+        return f"ShearBandVectorEnv(num_envs={self.num_envs}, {self.params!r})"
