@@ -6,8 +6,6 @@
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
 from . import _kernels as K
@@ -78,11 +76,9 @@ class Recording:
 
     def args(self) -> tuple:
         return (
-            self.x0,
             self.act,
             self.rec_times,
             self.rec_ptr,
-            self.want_width,
             self.rec_scalars,
             self.rec_act,
             self.snap_times,
@@ -96,42 +92,81 @@ class Recording:
 
 
 class BatchState:
-    """Fields, bands and running totals of ``n`` lattices sharing one ``ModelConfig``."""
+    """Fields, bands and running totals of ``n`` lattices sharing one ``ModelConfig``.
+
+    Quantised dtypes store the integer ``k`` of the density ``k / levels``; every public
+    quantity (``avrho``, ``public_field``, the records) is converted back to densities.
+    """
 
     def __init__(self, config: ModelConfig, n: int) -> None:
         self.config = config
         self.n = n
         lx, ly = config.lx, config.ly
         self.dtype = np.dtype(config.dtype)
-        self.stencil = K.SITE if config.lattice == "site" else K.TILTED
-        self.periodic = config.boundary == "periodic"
+        self.levels = config.levels
         self.fields = np.zeros((n, lx, ly), self.dtype)
         self.bands = np.zeros((n, lx), np.int64)
         self.prevs = np.zeros((n, lx), np.int64)
-        self.costs = np.zeros(n, np.float64)
+        self.costs = np.zeros(n, np.float64)  # band sums, in grid units for quantised dtypes
         self.totals = np.zeros((n, 2), np.float64)  # compensated running sum of each field
         self.ts = np.zeros(n, np.int64)
         self.hams = np.full(n, -1, np.int64)  # -1: undefined (t = 0)
         self.bp = np.zeros((n, lx, ly), np.int8)
-        self.acc = np.zeros((n, 2, ly), np.float64)
+        self.acc = np.zeros((n, 2, ly), config.accumulator_dtype())
+        self.stencil = K.SITE if config.lattice == "site" else K.TILTED
+        self.periodic = config.boundary == "periodic"
+        self.params = np.zeros(K.N_PARAMS, np.int64)
+        self.params[K.P_STENCIL] = self.stencil
+        self.params[K.P_PERIODIC] = self.periodic
+        self.params[K.P_LEVELS] = self.levels
+        self.params[K.P_SEARCH] = K.SEARCH_WINDOW if config.search == "window" else K.SEARCH_EXACT
+        self.params[K.P_WINDOW] = config.window
+        self.params[K.P_EXACT_EVERY] = config.exact_every
         self._none = Recording.none(n, config)
+
+    def draw(self, u: np.ndarray, a: float, b: float) -> np.ndarray:
+        """Values of ``U[a, b]`` in the field's dtype from uniforms ``u`` in [0, 1).
+
+        The same arithmetic as the kernel's refresh (so a trajectory does not depend on where
+        a draw happens): ``a + (b - a) * u`` rounded to the dtype, or on a quantised grid
+        ``ka + floor(u * (kb - ka + 1))`` capped at ``kb``.
+        """
+        if self.levels:
+            ka, kb = self.config.to_grid(a, b)
+            q = ka + np.floor(u * (kb - ka + 1.0))
+            return np.minimum(q, kb).astype(self.dtype)
+        return (a + (b - a) * u).astype(self.dtype)
 
     def reset(self, i: int, rng: np.random.Generator) -> None:
         """Draw sample ``i``'s initial field ``U[rho_init, 1]`` (row-major over ``(Ly, Lx)``)."""
         c = self.config
-        r0 = c.rho_init
-        public = r0 + (1.0 - r0) * rng.random((c.ly, c.lx))
-        self.set_field(i, public)
+        self.set_field(i, self.draw(rng.random((c.ly, c.lx)), c.rho_init, 1.0))
 
     def set_field(self, i: int, public: np.ndarray) -> None:
-        """Replace sample ``i``'s field by ``public`` (shape ``(Ly, Lx)``) and restart its time."""
+        """Replace sample ``i``'s field by ``public`` (``(Ly, Lx)``, in the field's own units:
+        densities, or grid integers ``k`` for quantised dtypes) and restart its time."""
         self.fields[i] = public.T
         self.totals[i] = K.field_sum(self.fields[i])
         self.ts[i] = 0
         self.hams[i] = -1
-        self.costs[i] = K.dp_band(
+        K.dp_band(
             self.fields[i], self.stencil, self.periodic, self.bp[i], self.acc[i], self.bands[i]
         )
+        self.costs[i] = K.band_sum(self.fields[i], self.bands[i])
+
+    def ranges(self, ranges) -> np.ndarray:
+        """Refresh ranges (one ``(a, b)``, or an ``(n, 2)`` array) as the kernel's
+        ``(n, 1, 2)`` array, in grid units for quantised dtypes."""
+        ab = np.empty((self.n, 1, 2), np.float64)
+        ab[:, 0, :] = ranges
+        if self.levels:  # vectorised ModelConfig.to_grid
+            m = float(self.levels)
+            ka, kb = np.ceil(ab[:, 0, 0] * m), np.floor(ab[:, 0, 1] * m)
+            empty = ka > kb
+            mid = np.rint(0.5 * (ab[:, 0, 0] + ab[:, 0, 1]) * m)
+            ab[:, 0, 0] = np.where(empty, mid, ka)
+            ab[:, 0, 1] = np.where(empty, mid, kb)
+        return ab
 
     def advance(
         self,
@@ -143,11 +178,16 @@ class BatchState:
     ) -> None:
         """Advance every sample ``nsteps`` steps.
 
-        ``u``: uniforms in [0, 1), shape ``(n, nsteps, Lx)``; ``ab``: refresh ranges, shape
-        ``(n, 1, 2)`` (one per sample) or ``(n, nsteps, 2)`` (one per step).
+        ``u``: uniforms in [0, 1), shape ``(n, >= nsteps, Lx)``; ``ab``: refresh ranges from
+        ``ranges()``, shape ``(n, 1, 2)`` (one per sample) or ``(n, nsteps, 2)`` (per step).
         """
         kernel = K.advance_parallel if parallel and self.n > 1 else K.advance_serial
         rec = self._none if rec is None else rec
+        params = self.params
+        if rec.want_width or rec.act.shape[0]:
+            params = params.copy()
+            params[K.P_X0] = rec.x0
+            params[K.P_WIDTH] = rec.want_width
         kernel(
             nsteps,
             self.fields,
@@ -159,8 +199,7 @@ class BatchState:
             self.hams,
             u,
             ab,
-            self.stencil,
-            self.periodic,
+            params,
             self.bp,
             self.acc,
             *rec.args(),
@@ -171,17 +210,18 @@ class BatchState:
         n_free = self.config.n_elements - self.config.lx
         if n_free == 0:
             return float("nan")
-        return float((self.totals[i, 0] + self.totals[i, 1] - self.costs[i]) / n_free)
+        v = (self.totals[i, 0] + self.totals[i, 1] - self.costs[i]) / n_free
+        return float(v / self.levels if self.levels else v)
+
+    def band_density(self, i: int) -> float:
+        v = float(self.costs[i]) / self.config.lx
+        return v / self.levels if self.levels else v
 
     def public_field(self, i: int) -> np.ndarray:
-        """Read-only ``(Ly, Lx)`` view of sample ``i``'s field."""
+        """Sample ``i``'s densities as ``(Ly, Lx)``: a read-only view for float dtypes, a
+        float64 copy ``k / levels`` for quantised ones."""
         v = self.fields[i].T
+        if self.levels:
+            return v / float(self.levels)
         v.flags.writeable = False
         return v
-
-
-def refresh_array(n: int, ranges: Sequence[tuple[float, float]] | tuple[float, float]):
-    """Refresh ranges as the kernel's ``(n, 1, 2)`` array."""
-    ab = np.empty((n, 1, 2), np.float64)
-    ab[:, 0, :] = ranges
-    return ab

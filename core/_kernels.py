@@ -133,6 +133,15 @@ def dp_band(field, stencil, periodic, bp, acc, band):
 
 
 @njit(cache=True)
+def band_sum(field, band):
+    """The band's density sum in float64, summed left to right (exact for integer fields)."""
+    s = 0.0
+    for x in range(band.shape[0]):
+        s += float(field[x, band[x]])
+    return s
+
+
+@njit(cache=True)
 def band_width(band, ly, periodic):
     """Standard deviation of the band's rows over x, periodic jumps unwrapped."""
     lx = band.shape[0]
@@ -175,6 +184,104 @@ def _neumaier(s, c, v):
     return t, c
 
 
+# Layout of the int64 ``params`` vector every advance kernel takes.
+P_STENCIL, P_PERIODIC, P_LEVELS, P_SEARCH, P_WINDOW, P_EXACT_EVERY, P_X0, P_WIDTH = range(8)
+N_PARAMS = 8
+SEARCH_EXACT = 0
+SEARCH_WINDOW = 1
+
+
+@njit(cache=True)
+def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
+    """Minimal band restricted to the tube of rows ``center[x] - w ... center[x] + w``.
+
+    The approximate ``search="window"`` mode: ``O(Lx * (2w + 1))`` instead of ``O(Lx * Ly)``.
+    Same tie rule as ``dp_band`` (smallest row index among equal minima). Needs
+    ``2w + 1 <= Ly``; uses the first ``2w + 1`` entries of each ``bp`` column and ``acc`` row
+    (``bp == -128`` marks cells outside an open lattice). A cell's offset in its column's tube
+    is ``(row - base) mod Ly`` with ``base = center[x] - w``, so a periodic tube may cross the
+    wrap. ``band`` must not alias ``center``.
+    """
+    lx, ly = field.shape
+    nw = 2 * w + 1
+    a0 = acc[0]
+    a1 = acc[1]
+    base_prev = center[0] - w
+    for o in range(nw):
+        r = base_prev + o
+        if r < 0 or r >= ly:
+            if not periodic:
+                bp[0, o] = -128
+                continue
+            r = r % ly
+        a0[o] = field[0, r]
+        bp[0, o] = 0
+    for x in range(1, lx):
+        base = center[x] - w
+        if x & 1:
+            prev = a0
+            cur = a1
+        else:
+            prev = a1
+            cur = a0
+        for o in range(nw):
+            r = base + o
+            if r < 0 or r >= ly:
+                if not periodic:
+                    bp[x, o] = -128
+                    continue
+                r = r % ly
+            best_row = -1
+            best_val = prev[0]
+            best_d = 0
+            odd = (x + r) & 1
+            for d in range(-1, 2):
+                if stencil == TILTED:
+                    if odd and d == -1:
+                        continue
+                    if (not odd) and d == 1:
+                        continue
+                rr = r + d
+                if rr < 0 or rr >= ly:
+                    if not periodic:
+                        continue
+                    rr = rr % ly
+                op = (rr - base_prev) % ly
+                if op >= nw or bp[x - 1, op] == -128:
+                    continue
+                v = prev[op]
+                if best_row < 0 or v < best_val or (v == best_val and rr < best_row):
+                    best_row = rr
+                    best_val = v
+                    best_d = d
+            if best_row < 0:
+                bp[x, o] = -128
+                continue
+            cur[o] = field[x, r] + best_val
+            bp[x, o] = best_d
+        base_prev = base
+    last = a1 if (lx - 1) & 1 else a0
+    best_o = -1
+    best_row = -1
+    best = last[0]
+    for o in range(nw):
+        if bp[lx - 1, o] == -128:
+            continue
+        r = (base_prev + o) % ly
+        v = last[o]
+        if best_o < 0 or v < best or (v == best and r < best_row):
+            best_o = o
+            best_row = r
+            best = v
+    r = best_row
+    band[lx - 1] = r
+    for x in range(lx - 1, 0, -1):
+        o = (r - (center[x] - w)) % ly
+        r = (r + bp[x, o]) % ly
+        band[x - 1] = r
+    return best
+
+
 @njit(cache=True)
 def _advance_one(
     i,
@@ -188,15 +295,12 @@ def _advance_one(
     hams,
     u,
     ab,
-    stencil,
-    periodic,
+    params,
     bp,
     acc,
-    x0,
     act,
     rec_times,
     rec_ptr,
-    want_width,
     rec_scalars,
     rec_act,
     snap_times,
@@ -211,8 +315,18 @@ def _advance_one(
 
     Each iteration first records what time ``t`` asks for (idempotent, pointer-guarded, so the
     final time can be recorded too), then refreshes the band ``P*_t`` and finds ``P*_{t+1}``.
-    Disabled observables are passed as empty arrays.
+    Disabled observables are passed as empty arrays. Integer fields (``levels > 0``) hold
+    ``k`` for the density ``k / levels``; ``ab`` then holds the grid range ``(ka, kb)``.
     """
+    stencil = params[P_STENCIL]
+    periodic = params[P_PERIODIC] != 0
+    levels = params[P_LEVELS]
+    search = params[P_SEARCH]
+    w = params[P_WINDOW]
+    exact_every = params[P_EXACT_EVERY]
+    x0 = params[P_X0]
+    want_width = params[P_WIDTH] != 0
+    inv = 1.0 / levels if levels > 0 else 1.0
     field = fields[i]
     band = bands[i]
     prev = prevs[i]
@@ -224,8 +338,10 @@ def _advance_one(
         rp = rec_ptr[i]
         if rp < rec_times.shape[0] and rec_times[rp] == t:
             tot = totals[i, 0] + totals[i, 1]
-            rec_scalars[i, rp, REC_AVRHO] = (tot - costs[i]) / n_free if n_free > 0 else np.nan
-            rec_scalars[i, rp, REC_BAND_DENSITY] = costs[i] / lx
+            rec_scalars[i, rp, REC_AVRHO] = (
+                (tot - costs[i]) / n_free * inv if n_free > 0 else np.nan
+            )
+            rec_scalars[i, rp, REC_BAND_DENSITY] = costs[i] / lx * inv
             rec_scalars[i, rp, REC_HAMMING] = hams[i] / lx if hams[i] >= 0 else np.nan
             if want_width:
                 rec_scalars[i, rp, REC_WIDTH] = band_width(band, ly, periodic)
@@ -235,7 +351,9 @@ def _advance_one(
             rec_ptr[i] = rp + 1
         sp = snap_ptr[i]
         if sp < snap_times.shape[0] and snap_times[sp] == t:
-            snap_fields[i, sp] = field
+            for x in range(lx):
+                for y in range(ly):
+                    snap_fields[i, sp, x, y] = field[x, y] * inv
             snap_bands[i, sp] = band
             snap_ptr[i] = sp + 1
         if k == nsteps:
@@ -243,14 +361,22 @@ def _advance_one(
         # --- per-step accumulations
         if act.shape[0] > 0:
             act[i, band[x0]] += 1
-        # --- refresh P*_t from U[a, b]
+        # --- refresh P*_t from U[a, b] (or uniformly from the grid range [ka, kb])
         j = k if ab.shape[1] > 1 else 0
         a = ab[i, j, 0]
-        width = ab[i, j, 1] - a
         s_new = 0.0
-        for x in range(lx):
-            field[x, band[x]] = a + width * u[i, k, x]
-            s_new += float(field[x, band[x]])  # the value as stored, in the field's dtype
+        if levels > 0:
+            nk = ab[i, j, 1] - a + 1.0
+            kb = ab[i, j, 1]
+            for x in range(lx):
+                q = a + np.floor(u[i, k, x] * nk)
+                field[x, band[x]] = q if q <= kb else kb
+                s_new += float(field[x, band[x]])
+        else:
+            width = ab[i, j, 1] - a
+            for x in range(lx):
+                field[x, band[x]] = a + width * u[i, k, x]
+                s_new += float(field[x, band[x]])  # the value as stored, in the field's dtype
         s, c = _neumaier(totals[i, 0], totals[i, 1], s_new)
         s, c = _neumaier(s, c, -float(costs[i]))
         totals[i, 0] = s
@@ -258,7 +384,13 @@ def _advance_one(
         # --- find P*_{t+1}
         for x in range(lx):
             prev[x] = band[x]
-        costs[i] = dp_band(field, stencil, periodic, bp[i], acc[i], band)
+        if search == SEARCH_WINDOW and (t + 1) % exact_every != 0 and 2 * w + 1 <= ly:
+            dp_tube(field, stencil, periodic, bp[i], acc[i], band, prev, w)
+        else:
+            dp_band(field, stencil, periodic, bp[i], acc[i], band)
+        # the band's sum in float64, consistent with the float64 running total (a float32
+        # accumulator's rounding would otherwise leak into avrho)
+        costs[i] = band_sum(field, band)
         d = 0
         for x in range(lx):
             if prev[x] != band[x]:
@@ -266,12 +398,12 @@ def _advance_one(
         hams[i] = d
         ts[i] = t + 1
         if hist.shape[0] > 0:  # d of time t + 1, counted once, in the window holding t + 1
-            w = win_ptr[i]
-            while w < win_edges.shape[0] - 1 and t + 1 >= win_edges[w + 1]:
-                w += 1
-            win_ptr[i] = w
-            if w < win_edges.shape[0] - 1 and t + 1 >= win_edges[w]:
-                hist[i, w, d] += 1
+            wp = win_ptr[i]
+            while wp < win_edges.shape[0] - 1 and t + 1 >= win_edges[wp + 1]:
+                wp += 1
+            win_ptr[i] = wp
+            if wp < win_edges.shape[0] - 1 and t + 1 >= win_edges[wp]:
+                hist[i, wp, d] += 1
 
 
 @njit(cache=True, parallel=True)
@@ -286,15 +418,12 @@ def advance_parallel(
     hams,
     u,
     ab,
-    stencil,
-    periodic,
+    params,
     bp,
     acc,
-    x0,
     act,
     rec_times,
     rec_ptr,
-    want_width,
     rec_scalars,
     rec_act,
     snap_times,
@@ -319,15 +448,12 @@ def advance_parallel(
             hams,
             u,
             ab,
-            stencil,
-            periodic,
+            params,
             bp,
             acc,
-            x0,
             act,
             rec_times,
             rec_ptr,
-            want_width,
             rec_scalars,
             rec_act,
             snap_times,
@@ -352,15 +478,12 @@ def advance_serial(
     hams,
     u,
     ab,
-    stencil,
-    periodic,
+    params,
     bp,
     acc,
-    x0,
     act,
     rec_times,
     rec_ptr,
-    want_width,
     rec_scalars,
     rec_act,
     snap_times,
@@ -385,15 +508,12 @@ def advance_serial(
             hams,
             u,
             ab,
-            stencil,
-            periodic,
+            params,
             bp,
             acc,
-            x0,
             act,
             rec_times,
             rec_ptr,
-            want_width,
             rec_scalars,
             rec_act,
             snap_times,

@@ -7,9 +7,12 @@ import math
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 LATTICES = ("site", "tilted")
 BOUNDARIES = ("periodic", "open")
-DTYPES = ("float64",)
+DTYPES = ("float64", "float32", "uint16", "uint32")
+SEARCHES = ("exact", "window")
 
 
 def check_refresh(refresh: Any, name: str = "refresh") -> tuple[float, float]:
@@ -55,7 +58,15 @@ class ModelConfig:
         boundary: rows ``"periodic"`` (default; tilted then needs even ``ly``) or ``"open"``.
         rho_init: initial densities are i.i.d. ``U[rho_init, 1]`` (paper: 0).
         refresh: ``(a, b)``; band elements are redrawn from ``U[a, b]`` (paper: ``(0, 1)``).
-        dtype: storage and arithmetic precision of the field; ``"float64"`` is the reference.
+        dtype: storage and arithmetic precision of the field. ``"float64"`` is the reference;
+            ``"float32"`` halves memory and doubles the SIMD width; ``"uint16"``/``"uint32"``
+            quantise a density to ``k / (2**bits - 1)`` with integer ``k``, so that band sums
+            are exact (int32/int64 accumulators that cannot overflow) and ties are exact.
+        search: ``"exact"`` (the full dynamic programme, default) or ``"window"``: search only
+            a tube of ``window`` rows on each side of the previous band, with an exact search
+            every ``exact_every`` steps (approximate; see docs/performance.md).
+        window: half-width of the ``"window"`` tube, in rows.
+        exact_every: period of the exact search in ``"window"`` mode, in steps.
     """
 
     lattice: str = "site"
@@ -65,12 +76,18 @@ class ModelConfig:
     rho_init: float = 0.0
     refresh: tuple[float, float] = (0.0, 1.0)
     dtype: str = "float64"
+    search: str = "exact"
+    window: int = 8
+    exact_every: int = 64
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
         check_choice(self.lattice, "lattice", LATTICES)
         check_choice(self.boundary, "boundary", BOUNDARIES)
         check_choice(self.dtype, "dtype", DTYPES)
+        check_choice(self.search, "search", SEARCHES)
+        set_(self, "window", check_size(self.window, "window"))
+        set_(self, "exact_every", check_size(self.exact_every, "exact_every"))
         set_(self, "lx", check_size(self.lx, "lx"))
         set_(self, "ly", check_size(self.ly, "ly"))
         if self.lattice == "tilted" and self.boundary == "periodic" and self.ly % 2:
@@ -93,6 +110,32 @@ class ModelConfig:
     def shape(self) -> tuple[int, int]:
         """Shape of the public density array, ``(ly, lx)``."""
         return (self.ly, self.lx)
+
+    @property
+    def levels(self) -> int:
+        """``2**bits - 1`` for the quantised dtypes (a density is ``k / levels``), else 0."""
+        return {"uint16": 2**16 - 1, "uint32": 2**32 - 1}.get(self.dtype, 0)
+
+    def accumulator_dtype(self) -> np.dtype:
+        """The dtype band sums are accumulated in; integer sums can never overflow."""
+        if self.dtype == "uint16":
+            return np.dtype(np.int32 if self.lx * self.levels < 2**31 else np.int64)
+        if self.dtype == "uint32":
+            return np.dtype(np.int64)
+        return np.dtype(self.dtype)
+
+    def to_grid(self, a: float, b: float) -> tuple[int, int]:
+        """The integer range ``[ka, kb]`` of a refresh range ``[a, b]`` on a quantised grid.
+
+        ``ka = ceil(a * levels)``, ``kb = floor(b * levels)`` (the grid points inside the
+        range); a range holding no grid point (``a == b`` off the grid) gives the grid point
+        nearest to its middle.
+        """
+        m = self.levels
+        ka, kb = math.ceil(a * m), math.floor(b * m)
+        if ka > kb:
+            ka = kb = round(0.5 * (a + b) * m)
+        return ka, kb
 
     @property
     def n_elements(self) -> int:

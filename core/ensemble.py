@@ -18,7 +18,7 @@ import numba
 import numpy as np
 
 from . import _kernels as K
-from ._batch import BatchState, Recording, as_generator, refresh_array, sample_seeds
+from ._batch import BatchState, Recording, as_generator, sample_seeds
 from ._version import __version__
 from .config import ModelConfig
 
@@ -299,7 +299,6 @@ def run_ensemble(
     if snaps:
         data["snapshots"] = np.zeros((snapshot_samples, snap_arr.size, ly, lx), np.float64)
         data["snapshot_bands"] = np.zeros((snapshot_samples, snap_arr.size, lx), np.int64)
-    ab_one = refresh_array(1, config.refresh)
     block = max(1, min(steps, (16 << 20) // (8 * lx * batch_size))) if steps else 1
 
     with _numba_threads(threads), _progress(steps * samples, progress, "ensemble") as bar:
@@ -321,7 +320,7 @@ def run_ensemble(
                 snapshot_samples=max(0, snapshot_samples - lo),
                 hamming_windows=win,
             )
-            ab = np.repeat(ab_one, n, axis=0)
+            ab = state.ranges(config.refresh)
             u = np.empty((n, block, lx))
             done = 0
             while True:  # at least once, so that steps=0 still records t=0

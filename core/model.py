@@ -7,7 +7,7 @@ from typing import NamedTuple
 import numpy as np
 
 from . import _kernels as K
-from ._batch import BatchState, as_generator, refresh_array
+from ._batch import BatchState, as_generator
 from .config import BOUNDARIES, LATTICES, ModelConfig, check_choice, check_refresh
 
 
@@ -89,7 +89,7 @@ class ShearModel:
         self.rng = as_generator(seed)
         self._state = BatchState(config, 1)
         self._state.reset(0, self.rng)
-        self._ab = refresh_array(1, config.refresh)
+        self._ab = self._state.ranges(config.refresh)
 
     # --- state -------------------------------------------------------------------------------
     @property
@@ -108,7 +108,7 @@ class ShearModel:
 
     @property
     def band_density(self) -> float:
-        return float(self._state.costs[0]) / self.config.lx
+        return self._state.band_density(0)
 
     @property
     def avrho(self) -> float:
@@ -123,7 +123,7 @@ class ShearModel:
     def _ranges(self, refresh) -> np.ndarray:
         if refresh is None:
             return self._ab
-        return refresh_array(1, check_refresh(refresh))
+        return self._state.ranges(check_refresh(refresh))
 
     def step(self, refresh: tuple[float, float] | None = None) -> StepRecord:
         """One time step; ``refresh=(a, b)`` overrides the config's range for this step only."""

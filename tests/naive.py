@@ -103,3 +103,27 @@ def naive_rollout(rho0, steps: int, rng, lattice: str, boundary: str, refresh=(0
 def product_fields(ly: int, lx: int, values):
     for vals in itertools.product(values, repeat=ly * lx):
         yield np.array(vals, dtype=np.float64).reshape(ly, lx)
+
+
+def in_tube(ys, center, w: int, ly: int, boundary: str) -> bool:
+    """Whether every row of ``ys`` lies within ``w`` rows of ``center`` in its column."""
+    for y, c in zip(ys, center, strict=True):
+        d = abs(int(y) - int(c))
+        if boundary == "periodic":
+            d = min(d, ly - d)
+        if d > w:
+            return False
+    return True
+
+
+def brute_force_tube_band(rho, center, w: int, lattice: str, boundary: str):
+    """Minimal band among those inside the tube around ``center`` (same tie rule)."""
+    ly, lx = rho.shape
+    best = None
+    for ys in all_bands(ly, lx, lattice, boundary):
+        if not in_tube(ys, center, w, ly, boundary):
+            continue
+        key = (band_cost(rho, ys), tuple(reversed(ys)))
+        if best is None or key < best:
+            best = key
+    return np.array(best[1][::-1]), best[0]
