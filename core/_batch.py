@@ -112,8 +112,14 @@ class BatchState:
         self.ts = np.zeros(n, np.int64)
         self.hams = np.full(n, -1, np.int64)  # -1: undefined (t = 0)
         self.bp = np.zeros((n, lx, ly), np.int8)
-        self.acc = np.zeros((n, 2, ly), config.accumulator_dtype())
-        self.stencil = K.SITE if config.lattice == "site" else K.TILTED
+        self.hier = config.lattice == "hierarchical"
+        # the hierarchical search keeps one level of partial sums: 4**(n-1) of them
+        self.acc = np.zeros(
+            (n, 2, max(1, lx * ly // 4) if self.hier else ly), config.accumulator_dtype()
+        )
+        self.stencil = {"site": K.SITE, "tilted": K.TILTED, "hierarchical": K.HIERARCHICAL}[
+            config.lattice
+        ]
         self.periodic = config.boundary == "periodic"
         self.params = np.zeros(K.N_PARAMS, np.int64)
         self.params[K.P_STENCIL] = self.stencil
@@ -140,19 +146,22 @@ class BatchState:
     def reset(self, i: int, rng: np.random.Generator) -> None:
         """Draw sample ``i``'s initial field ``U[rho_init, 1]`` (row-major over ``(Ly, Lx)``)."""
         c = self.config
-        self.set_field(i, self.draw(rng.random((c.ly, c.lx)), c.rho_init, 1.0))
+        self.set_field(i, self.draw(rng.random(c.shape), c.rho_init, 1.0))
 
     def set_field(self, i: int, public: np.ndarray) -> None:
-        """Replace sample ``i``'s field by ``public`` (``(Ly, Lx)``, in the field's own units:
-        densities, or grid integers ``k`` for quantised dtypes) and restart its time."""
-        self.fields[i] = public.T
-        self.totals[i] = K.field_sum(self.fields[i])
+        """Replace sample ``i``'s field by ``public`` (``config.shape``, in the field's own
+        units: densities, or grid integers ``k`` for quantised dtypes); restart its time."""
+        f = self.fields[i]
+        if self.hier:
+            f.reshape(-1)[:] = public
+            K.dp_hier(f.reshape(-1), self.bp[i].reshape(-1), self.acc[i, 0], self.bands[i])
+        else:
+            f[:] = public.T
+            K.dp_band(f, self.stencil, self.periodic, self.bp[i], self.acc[i], self.bands[i])
+        self.totals[i] = K.field_sum(f)
         self.ts[i] = 0
         self.hams[i] = -1
-        K.dp_band(
-            self.fields[i], self.stencil, self.periodic, self.bp[i], self.acc[i], self.bands[i]
-        )
-        self.costs[i] = K.band_sum(self.fields[i], self.bands[i])
+        self.costs[i] = K.band_sum(f.reshape(-1), self.bands[i], self.config.ly, self.hier)
 
     def ranges(self, ranges) -> np.ndarray:
         """Refresh ranges (one ``(a, b)``, or an ``(n, 2)`` array) as the kernel's
@@ -218,9 +227,9 @@ class BatchState:
         return v / self.levels if self.levels else v
 
     def public_field(self, i: int) -> np.ndarray:
-        """Sample ``i``'s densities as ``(Ly, Lx)``: a read-only view for float dtypes, a
+        """Sample ``i``'s densities in ``config.shape``: a read-only view for float dtypes, a
         float64 copy ``k / levels`` for quantised ones."""
-        v = self.fields[i].T
+        v = self.fields[i].reshape(-1) if self.hier else self.fields[i].T
         if self.levels:
             return v / float(self.levels)
         v.flags.writeable = False

@@ -21,6 +21,7 @@ from numba import njit, prange
 
 SITE = 0
 TILTED = 1
+HIERARCHICAL = 2
 
 # Column indices of the recorded scalar observables in ``rec_scalars[i, k, :]``.
 REC_AVRHO, REC_BAND_DENSITY, REC_HAMMING, REC_WIDTH = 0, 1, 2, 3
@@ -133,11 +134,65 @@ def dp_band(field, stencil, periodic, bp, acc, band):
 
 
 @njit(cache=True)
-def band_sum(field, band):
-    """The band's density sum in float64, summed left to right (exact for integer fields)."""
+def dp_hier(flat, choice, buf, band):
+    """Minimal band of the diamond hierarchical lattice of generation ``n`` (``4**n`` bonds).
+
+    ``flat``: the bonds; generation ``k`` is the concatenation ``[A, B, C, D]`` of four
+    generation-``(k-1)`` blocks, branch one is ``A`` then ``B`` in series, branch two ``C``
+    then ``D``; ties go to branch one. ``choice`` (int8, ``>= 4**n / 3``) and ``buf``
+    (``>= 4**(n-1)``, the accumulation dtype) are scratch. Writes the ``2**n`` bond indices of
+    the band into ``band`` in increasing order (which is also their order in series) and
+    returns its cost.
+    """
+    m = flat.shape[0]
+    nb = band.shape[0]
+    if m == 1:
+        band[0] = 0
+        return flat[0] + 0 * buf[0]
+    size = m // 4
+    for j in range(size):
+        s1 = flat[4 * j] + flat[4 * j + 1]
+        s2 = flat[4 * j + 2] + flat[4 * j + 3]
+        lt = s2 < s1
+        buf[j] = s2 if lt else s1
+        choice[j] = lt
+    off = size
+    while size > 1:
+        size //= 4
+        for j in range(size):
+            s1 = buf[4 * j] + buf[4 * j + 1]
+            s2 = buf[4 * j + 2] + buf[4 * j + 3]
+            lt = s2 < s1
+            buf[j] = s2 if lt else s1
+            choice[off + j] = lt
+        off += size
+    # top-down: expand the chosen branch of every node, level by level, in place
+    band[0] = 0
+    count = 1
+    width = 1  # nodes on the current level
+    off -= 1  # offset of the top level (one node)
+    while count < nb:
+        for q in range(count - 1, -1, -1):
+            j = band[q]
+            c = choice[off + j]
+            band[2 * q] = 4 * j + 2 * c
+            band[2 * q + 1] = 4 * j + 2 * c + 1
+        count *= 2
+        width *= 4
+        off -= width
+    return buf[0]
+
+
+@njit(cache=True)
+def band_sum(flat, band, ly, hier):
+    """The band's density sum in float64, summed left to right (exact for integer fields).
+
+    ``flat`` is the field's flat buffer: element ``(x, y)`` of a 2-D lattice sits at
+    ``x * ly + y``; a hierarchical band holds flat bond indices.
+    """
     s = 0.0
     for x in range(band.shape[0]):
-        s += float(field[x, band[x]])
+        s += float(flat[band[x] if hier else x * ly + band[x]])
     return s
 
 
@@ -327,10 +382,12 @@ def _advance_one(
     x0 = params[P_X0]
     want_width = params[P_WIDTH] != 0
     inv = 1.0 / levels if levels > 0 else 1.0
+    hier = stencil == HIERARCHICAL
     field = fields[i]
     band = bands[i]
     prev = prevs[i]
     lx, ly = field.shape
+    flat = field.reshape(lx * ly)
     n_free = lx * ly - lx
     for k in range(nsteps + 1):
         t = ts[i]
@@ -369,14 +426,16 @@ def _advance_one(
             nk = ab[i, j, 1] - a + 1.0
             kb = ab[i, j, 1]
             for x in range(lx):
+                e = band[x] if hier else x * ly + band[x]
                 q = a + np.floor(u[i, k, x] * nk)
-                field[x, band[x]] = q if q <= kb else kb
-                s_new += float(field[x, band[x]])
+                flat[e] = q if q <= kb else kb
+                s_new += float(flat[e])
         else:
             width = ab[i, j, 1] - a
             for x in range(lx):
-                field[x, band[x]] = a + width * u[i, k, x]
-                s_new += float(field[x, band[x]])  # the value as stored, in the field's dtype
+                e = band[x] if hier else x * ly + band[x]
+                flat[e] = a + width * u[i, k, x]
+                s_new += float(flat[e])  # the value as stored, in the field's dtype
         s, c = _neumaier(totals[i, 0], totals[i, 1], s_new)
         s, c = _neumaier(s, c, -float(costs[i]))
         totals[i, 0] = s
@@ -384,13 +443,15 @@ def _advance_one(
         # --- find P*_{t+1}
         for x in range(lx):
             prev[x] = band[x]
-        if search == SEARCH_WINDOW and (t + 1) % exact_every != 0 and 2 * w + 1 <= ly:
+        if hier:
+            dp_hier(flat, bp[i].reshape(lx * ly), acc[i, 0], band)
+        elif search == SEARCH_WINDOW and (t + 1) % exact_every != 0 and 2 * w + 1 <= ly:
             dp_tube(field, stencil, periodic, bp[i], acc[i], band, prev, w)
         else:
             dp_band(field, stencil, periodic, bp[i], acc[i], band)
         # the band's sum in float64, consistent with the float64 running total (a float32
         # accumulator's rounding would otherwise leak into avrho)
-        costs[i] = band_sum(field, band)
+        costs[i] = band_sum(flat, band, ly, hier)
         d = 0
         for x in range(lx):
             if prev[x] != band[x]:

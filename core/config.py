@@ -9,7 +9,7 @@ from typing import Any
 
 import numpy as np
 
-LATTICES = ("site", "tilted")
+LATTICES = ("site", "tilted", "hierarchical")
 BOUNDARIES = ("periodic", "open")
 DTYPES = ("float64", "float32", "uint16", "uint32")
 SEARCHES = ("exact", "window")
@@ -51,10 +51,14 @@ class ModelConfig:
     """Parameters of the extremal-path model (see ``shared/MODEL.md``).
 
     Attributes:
-        lattice: ``"site"`` (square lattice, densities on sites, 3-neighbour stencil) or
-            ``"tilted"`` (45-degree lattice, densities on bonds, 2-neighbour stencil).
+        lattice: ``"site"`` (square lattice, densities on sites, 3-neighbour stencil),
+            ``"tilted"`` (45-degree lattice, densities on bonds, 2-neighbour stencil) or
+            ``"hierarchical"`` (the diamond hierarchical lattice of ``generation`` n).
         lx: columns, the length along the shear band (a band has ``lx`` elements).
         ly: rows, the width across the band.
+        generation: only for ``"hierarchical"``: ``n >= 0``, ``4**n`` bonds, bands of ``2**n``
+            bonds. ``lx`` and ``ly`` are then derived, ``2**n`` each (``lx * ly = 4**n``
+            elements, a band of ``lx``); leave them at their defaults or pass exactly that.
         boundary: rows ``"periodic"`` (default; tilted then needs even ``ly``) or ``"open"``.
         rho_init: initial densities are i.i.d. ``U[rho_init, 1]`` (paper: 0).
         refresh: ``(a, b)``; band elements are redrawn from ``U[a, b]`` (paper: ``(0, 1)``).
@@ -79,6 +83,7 @@ class ModelConfig:
     search: str = "exact"
     window: int = 8
     exact_every: int = 64
+    generation: int | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -90,6 +95,27 @@ class ModelConfig:
         set_(self, "exact_every", check_size(self.exact_every, "exact_every"))
         set_(self, "lx", check_size(self.lx, "lx"))
         set_(self, "ly", check_size(self.ly, "ly"))
+        if self.lattice == "hierarchical":
+            g = self.generation
+            if isinstance(g, bool) or not isinstance(g, int) or not 0 <= g <= 12:
+                raise ValueError(
+                    f"generation must be a whole number in [0, 12] for the hierarchical "
+                    f"lattice (4**generation bonds), got {g!r}"
+                )
+            side = 2**g
+            if (self.lx, self.ly) not in ((64, 64), (side, side)):
+                raise ValueError(
+                    f"lx and ly are derived from generation for the hierarchical lattice "
+                    f"(2**{g} = {side} each); got lx={self.lx}, ly={self.ly}"
+                )
+            set_(self, "lx", side)
+            set_(self, "ly", side)
+            if self.search != "exact":
+                raise ValueError("search must be 'exact' for the hierarchical lattice")
+        elif self.generation is not None:
+            raise ValueError(
+                f"generation applies only to lattice='hierarchical', got lattice={self.lattice!r}"
+            )
         if self.lattice == "tilted" and self.boundary == "periodic" and self.ly % 2:
             raise ValueError(
                 f"ly must be even for a periodic tilted lattice (the bond parity must match "
@@ -108,7 +134,9 @@ class ModelConfig:
 
     @property
     def shape(self) -> tuple[int, int]:
-        """Shape of the public density array, ``(ly, lx)``."""
+        """Shape of the public density array: ``(ly, lx)``, or ``(4**n,)`` if hierarchical."""
+        if self.lattice == "hierarchical":
+            return (self.lx * self.ly,)
         return (self.ly, self.lx)
 
     @property

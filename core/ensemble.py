@@ -251,6 +251,13 @@ def run_ensemble(
         obs = (*obs, "activity")
     obs = tuple(o for o in obs if o != "sigma_cum")
     lx, ly = config.lx, config.ly
+    if config.lattice == "hierarchical":
+        bad = [o for o in obs if o in ("width", "activity", "snapshots")]
+        if bad:
+            raise ValueError(
+                f"observable(s) {bad} are not defined on the hierarchical lattice; "
+                f"allowed there: avrho, band_density, hamming, hamming_hist"
+            )
     if "avrho" in obs and ly == 1:
         raise ValueError(
             "avrho is undefined for ly=1: every element is on the band (no element off it)"

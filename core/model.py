@@ -11,11 +11,12 @@ from ._batch import BatchState, as_generator
 from .config import BOUNDARIES, LATTICES, ModelConfig, check_choice, check_refresh
 
 
-def check_density_array(rho, name: str = "rho") -> np.ndarray:
-    """Validate a public ``(Ly, Lx)`` density array: finite and non-negative."""
+def check_density_array(rho, name: str = "rho", ndim: int = 2) -> np.ndarray:
+    """Validate a public density array (``(Ly, Lx)``, or flat): finite and non-negative."""
     arr = np.asarray(rho)
-    if arr.ndim != 2:
-        raise ValueError(f"{name} must be a 2-D array of shape (Ly, Lx), got {arr.ndim} dimensions")
+    if arr.ndim != ndim:
+        want = "a 2-D array of shape (Ly, Lx)" if ndim == 2 else "a flat array of 4**n bonds"
+        raise ValueError(f"{name} must be {want}, got {arr.ndim} dimensions")
     if arr.size == 0:
         raise ValueError(f"{name} must have Ly >= 1 and Lx >= 1, got shape {arr.shape}")
     if not np.issubdtype(arr.dtype, np.number) or np.issubdtype(arr.dtype, np.complexfloating):
@@ -37,14 +38,20 @@ def minimal_band(
         lattice: ``"site"`` (rows ``y-1, y, y+1`` in the next column) or ``"tilted"``
             (bond lattice; ``(x + y)`` even rises to ``{y, y+1}``, odd falls to ``{y-1, y}``).
         boundary: ``"periodic"`` (rows wrap) or ``"open"``.
+            ``"hierarchical"``: ``rho`` is the flat array of ``4**n`` bonds of the diamond
+            lattice of generation ``n`` (``boundary`` is then ignored).
 
     Returns:
         ``(ys, cost)``: ``ys[x]`` is the band's row in column ``x`` (int64, length ``Lx``) and
         ``cost = sum_x rho[ys[x], x]`` summed left to right in float64. Ties go to the band with
-        the lexicographically smallest ``(ys[Lx-1], ..., ys[0])``.
+        the lexicographically smallest ``(ys[Lx-1], ..., ys[0])``. Hierarchical: ``ys`` holds
+        the ``2**n`` bond indices of the band in increasing order (their order in series);
+        ties go to branch one (the blocks ``A, B``).
     """
     check_choice(lattice, "lattice", LATTICES)
     check_choice(boundary, "boundary", BOUNDARIES)
+    if lattice == "hierarchical":
+        return _minimal_hier_band(rho)
     arr = check_density_array(rho)
     ly, lx = arr.shape
     if lattice == "tilted" and boundary == "periodic" and ly % 2:
@@ -56,6 +63,19 @@ def minimal_band(
     stencil = K.SITE if lattice == "site" else K.TILTED
     cost = K.dp_band(buf, stencil, boundary == "periodic", bp, acc, band)
     return band, float(cost)
+
+
+def _minimal_hier_band(rho) -> tuple[np.ndarray, float]:
+    arr = check_density_array(rho, ndim=1)
+    n = int(round(np.log(arr.size) / np.log(4)))
+    if 4**n != arr.size:
+        raise ValueError(
+            f"a hierarchical lattice has 4**n bonds (1, 4, 16, 64, ...), got {arr.size}"
+        )
+    flat = np.ascontiguousarray(arr, dtype=np.float64)
+    band = np.zeros(2**n, np.int64)
+    K.dp_hier(flat, np.zeros(arr.size, np.int8), np.zeros(max(1, arr.size // 4)), band)
+    return band, K.band_sum(flat, band, 1, True)
 
 
 class StepRecord(NamedTuple):
@@ -71,13 +91,13 @@ class StepRecord(NamedTuple):
 class ShearModel:
     """The evolving density field of one lattice.
 
-    ``rho`` is the field after ``t`` refreshes (a read-only ``(Ly, Lx)`` view) and ``band`` the
-    minimal band ``P*_t`` on it. ``step()`` records the observables of time ``t``, redraws the
+    ``rho`` is the field after ``t`` refreshes (a read-only ``(Ly, Lx)`` view; flat ``(4**n,)``
+    for the hierarchical lattice) and ``band`` the minimal band ``P*_t`` on it. ``step()`` records the observables of time ``t``, redraws the
     band's densities from ``U[a, b]`` and finds ``P*_{t+1}``.
 
     Randomness: one ``numpy.random.Generator`` (from ``seed``): the initial field takes
-    ``Ly * Lx`` uniforms in row-major ``(Ly, Lx)`` order, then each step takes ``Lx`` uniforms,
-    one per column. ``seed`` may be an int, a ``SeedSequence``, a ``Generator`` or None.
+    ``Ly * Lx`` uniforms in row-major ``(Ly, Lx)`` order (hierarchical: ``4**n`` in bond order),
+    then each step takes ``Lx`` uniforms, one per band element in order. ``seed`` may be an int, a ``SeedSequence``, a ``Generator`` or None.
     """
 
     def __init__(self, config: ModelConfig | None = None, seed=None) -> None:

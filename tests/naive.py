@@ -127,3 +127,24 @@ def brute_force_tube_band(rho, center, w: int, lattice: str, boundary: str):
         if best is None or key < best:
             best = key
     return np.array(best[1][::-1]), best[0]
+
+
+def hier_bands(n: int) -> list[list[int]]:
+    """Every band of the diamond hierarchical lattice of generation n, branch one first."""
+    if n == 0:
+        return [[0]]
+    sub, m = hier_bands(n - 1), 4 ** (n - 1)
+    out = [a + [x + m for x in b] for a in sub for b in sub]
+    out += [[x + 2 * m for x in c] + [x + 3 * m for x in d] for c in sub for d in sub]
+    return out
+
+
+def brute_force_hier_band(rho):
+    """Minimal band by enumeration; ties to the first in branch-one-first order."""
+    n = round(np.log(len(rho)) / np.log(4))
+    best, best_cost = None, None
+    for b in hier_bands(n):
+        c = sum(float(rho[i]) for i in b)  # dyadic test values: exact in any order
+        if best_cost is None or c < best_cost:
+            best, best_cost = b, c
+    return np.array(best), best_cost
