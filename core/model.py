@@ -92,12 +92,14 @@ class ShearModel:
     """The evolving density field of one lattice.
 
     ``rho`` is the field after ``t`` refreshes (a read-only ``(Ly, Lx)`` view; flat ``(4**n,)``
-    for the hierarchical lattice) and ``band`` the minimal band ``P*_t`` on it. ``step()`` records the observables of time ``t``, redraws the
-    band's densities from ``U[a, b]`` and finds ``P*_{t+1}``.
+    for the hierarchical lattice) and ``band`` the minimal band ``P*_t`` on it. ``step()``
+    records the observables of time ``t``, redraws the band's densities from ``U[a, b]`` and
+    finds ``P*_{t+1}``.
 
     Randomness: one ``numpy.random.Generator`` (from ``seed``): the initial field takes
     ``Ly * Lx`` uniforms in row-major ``(Ly, Lx)`` order (hierarchical: ``4**n`` in bond order),
-    then each step takes ``Lx`` uniforms, one per band element in order. ``seed`` may be an int, a ``SeedSequence``, a ``Generator`` or None.
+    then each step takes ``Lx`` uniforms, one per band element in order. ``seed`` may be an
+    int, a ``SeedSequence``, a ``Generator`` or None.
     """
 
     def __init__(self, config: ModelConfig | None = None, seed=None) -> None:

@@ -52,7 +52,7 @@ def test_hierarchical_model_follows_a_naive_rollout():
     rng = np.random.default_rng(3)
     rho = rng.random(64)
     prev = None
-    for t in range(60):
+    for _ in range(60):
         ys, _ = brute_force_hier_band(rho)  # continuous values: no ties
         rec = m.step()
         np.testing.assert_array_equal(rec.band, ys)
