@@ -166,6 +166,11 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("dir", help="a rollout directory (or its result.npz)")
     q.add_argument("--out", default=None, help="where to write the PNGs (default: dir)")
     q.set_defaults(func=_plot)
+
+    from . import bench, reproduce  # each module registers its own sub-command
+
+    reproduce.add_parser(sub)
+    bench.add_parser(sub)
     return p
 
 
