@@ -6,12 +6,24 @@ Knows nothing of Gymnasium, torch or plotting; ``shear_env`` and ``agents`` buil
 from ._batch import sample_seeds
 from ._version import __version__
 from .config import ModelConfig
-from .ensemble import OBSERVABLES, EnsembleResult, load_result, log_times, run_ensemble
+from .ensemble import (
+    OBSERVABLES,
+    EnsemblePlan,
+    EnsembleResult,
+    load_result,
+    log_times,
+    plan_ensemble,
+    resume_ensemble,
+    run_ensemble,
+)
 from .model import ShearModel, StepRecord, minimal_band
 
 __all__ = [
     "OBSERVABLES",
+    "EnsemblePlan",
     "EnsembleResult",
+    "plan_ensemble",
+    "resume_ensemble",
     "load_result",
     "log_times",
     "run_ensemble",

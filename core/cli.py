@@ -12,8 +12,8 @@ from pathlib import Path
 import numpy as np
 
 from ._version import __version__
-from .config import BOUNDARIES, LATTICES, ModelConfig
-from .ensemble import OBSERVABLES, load_result, run_ensemble
+from .config import BOUNDARIES, DTYPES, LATTICES, SEARCHES, ModelConfig
+from .ensemble import OBSERVABLES, load_result, resume_ensemble, run_ensemble
 
 ROLLOUT_OBSERVABLES = (
     "avrho",
@@ -26,7 +26,12 @@ ROLLOUT_OBSERVABLES = (
 )
 
 
+HIER_OBSERVABLES = ("avrho", "band_density", "hamming", "hamming_hist")
+
+
 def _rollout(args: argparse.Namespace) -> int:
+    if args.resume is not None:
+        return _resume(args)
     try:
         config = ModelConfig(
             lattice=args.lattice,
@@ -35,6 +40,11 @@ def _rollout(args: argparse.Namespace) -> int:
             boundary=args.boundary,
             rho_init=args.rho_init,
             refresh=tuple(args.refresh),
+            dtype=args.dtype,
+            search=args.search,
+            window=args.window,
+            exact_every=args.exact_every,
+            generation=args.generation,
         )
     except ValueError as e:
         raise SystemExit(f"shearband rollout: {e}") from None
@@ -45,9 +55,24 @@ def _rollout(args: argparse.Namespace) -> int:
             f"shearband rollout: {out}/result.npz exists; pass --force to overwrite or choose "
             f"another --out"
         )
-    obs = tuple(args.observables) if args.observables else ROLLOUT_OBSERVABLES
+    default_obs = HIER_OBSERVABLES if config.lattice == "hierarchical" else ROLLOUT_OBSERVABLES
+    obs = tuple(args.observables) if args.observables else default_obs
     snap_times = sorted({0, steps // 100, steps // 10, steps}) if "snapshots" in obs else None
     command = shlex.join(["shearband", *args.argv])
+    ckpt = out / CHECKPOINT if args.checkpoint_every is not None else None
+    info = {
+        "config": config.to_dict(),
+        "steps": steps,
+        "samples": args.samples,
+        "seed": args.seed,
+        "observables": list(obs),
+        "version": __version__,
+        "command": command,
+        "checkpoint_every": args.checkpoint_every,
+        "plots": not args.no_plots,
+    }
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.json").write_text(json.dumps(info, indent=2) + "\n")
     t0 = time.perf_counter()
     try:
         result = run_ensemble(
@@ -60,30 +85,49 @@ def _rollout(args: argparse.Namespace) -> int:
             threads=args.threads,
             progress=not args.quiet,
             command=command,
+            checkpoint=ckpt,
+            checkpoint_every=args.checkpoint_every,
         )
     except ValueError as e:
         raise SystemExit(f"shearband rollout: {e}") from None
-    elapsed = time.perf_counter() - t0
+    return _finish(out, result, time.perf_counter() - t0, info["plots"])
+
+
+CHECKPOINT = "checkpoint.npz"
+
+
+def _resume(args: argparse.Namespace) -> int:
+    out = Path(args.resume)
+    ckpt = out / CHECKPOINT
+    if not ckpt.exists():
+        if (out / "result.npz").exists():
+            print(f"{out}: the run is complete ({out}/result.npz); nothing to resume")
+            return 0
+        raise SystemExit(f"shearband rollout --resume: no {CHECKPOINT} in {out}")
+    try:
+        info = json.loads((out / "config.json").read_text())
+    except (OSError, ValueError) as e:
+        raise SystemExit(f"shearband rollout --resume: unreadable {out}/config.json: {e}") from None
+    t0 = time.perf_counter()
+    try:
+        result = resume_ensemble(
+            ckpt,
+            checkpoint_every=info.get("checkpoint_every"),
+            threads=args.threads,
+            progress=not args.quiet,
+        )
+    except ValueError as e:
+        raise SystemExit(f"shearband rollout --resume: {e}") from None
+    return _finish(out, result, time.perf_counter() - t0, info.get("plots", True))
+
+
+def _finish(out: Path, result, elapsed: float, plots: bool) -> int:
     result.meta["elapsed_s"] = round(elapsed, 3)
     path = result.save(out / "result.npz")
-    (out / "config.json").write_text(
-        json.dumps(
-            {
-                "config": config.to_dict(),
-                "steps": steps,
-                "samples": args.samples,
-                "seed": args.seed,
-                "observables": list(obs),
-                "version": __version__,
-                "command": command,
-            },
-            indent=2,
-        )
-        + "\n"
-    )
-    print(f"wrote {path} ({args.samples} samples x {steps} steps in {elapsed:.1f} s)")
+    (out / CHECKPOINT).unlink(missing_ok=True)  # the result supersedes it
+    print(f"wrote {path} ({result.samples} samples x {result.steps} steps in {elapsed:.1f} s)")
     _summary(result)
-    if not args.no_plots:
+    if plots:
         from .plotting import plot_result
 
         for p in plot_result(result, out):
@@ -145,6 +189,21 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("A", "B"),
         help="refresh densities from U[A, B]",
     )
+    r.add_argument(
+        "--generation",
+        type=int,
+        default=None,
+        help="hierarchical lattice only: generation n (4**n bonds)",
+    )
+    r.add_argument("--dtype", choices=DTYPES, default="float64", help="precision mode")
+    r.add_argument("--search", choices=SEARCHES, default="exact", help="band search mode")
+    r.add_argument("--window", type=int, default=8, help="window search: half-width in rows")
+    r.add_argument(
+        "--exact-every",
+        type=int,
+        default=64,
+        help="window search: an exact search every this many steps",
+    )
     r.add_argument("--steps", type=int, default=None, help="steps (default: 1000 * ly)")
     r.add_argument("--samples", type=int, default=32)
     r.add_argument("--seed", type=int, default=0)
@@ -160,6 +219,19 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--force", action="store_true", help="overwrite an existing result")
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument(
+        "--checkpoint-every",
+        type=float,
+        default=None,
+        metavar="SECONDS",
+        help="write the whole state atomically to OUT/checkpoint.npz this often",
+    )
+    r.add_argument(
+        "--resume",
+        default=None,
+        metavar="DIR",
+        help="continue the interrupted rollout in DIR (other model flags ignored)",
+    )
     r.set_defaults(func=_rollout)
 
     q = sub.add_parser("plot", help="redraw the figures of a rollout directory")

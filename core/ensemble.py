@@ -117,10 +117,7 @@ class EnsembleResult:
         """Write an ``.npz`` atomically (temp file + rename); returns the path."""
         path = Path(path)
         if path.suffix != ".npz":
-            path = (
-                path.with_suffix(path.suffix + ".npz") if path.suffix else path.with_suffix(".npz")
-            )
-        path.parent.mkdir(parents=True, exist_ok=True)
+            path = path.with_name(path.name + ".npz")
         meta = {
             "format": FORMAT,
             "config": self.config.to_dict(),
@@ -131,19 +128,7 @@ class EnsembleResult:
         }
         arrays = {f"obs__{k}": v for k, v in self.data.items()}
         arrays["times"] = self.times
-        arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-        fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez_compressed(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(tmp)
-            raise
-        return path
+        return atomic_savez(path, arrays, meta)
 
 
 @contextlib.contextmanager
@@ -156,23 +141,13 @@ def _quiet_nan_warnings():
 
 
 def load_result(path: str | os.PathLike) -> EnsembleResult:
-    """Read an ``EnsembleResult`` written by ``EnsembleResult.save``."""
+    """Read an ``EnsembleResult`` written by ``EnsembleResult.save`` (a file or its folder)."""
     path = Path(path)
     if path.is_dir():
         path = path / "result.npz"
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            meta = json.loads(bytes(z["meta"]).decode())
-            times = z["times"]
-            data = {k[len("obs__") :]: z[k] for k in z.files if k.startswith("obs__")}
-    except FileNotFoundError:
-        raise
-    except Exception as e:  # zipfile.BadZipFile, KeyError, JSON errors, truncated members...
-        raise ValueError(
-            f"{path} is not a readable shearband result (corrupt or truncated): {e}"
-        ) from e
-    if meta.get("format") != FORMAT:
-        raise ValueError(f"{path}: unknown result format {meta.get('format')!r}, expected {FORMAT}")
+    arrays, meta = read_npz(path, FORMAT, "result")
+    times = arrays.pop("times")
+    data = {k[len("obs__") :]: v for k, v in arrays.items() if k.startswith("obs__")}
     config = ModelConfig.from_dict(meta.pop("config"))
     steps, samples, seed = meta.pop("steps"), meta.pop("samples"), meta.pop("seed")
     meta.pop("format")
@@ -200,7 +175,57 @@ def _progress(total: int, enabled: bool, desc: str):
     return tqdm(total=total, desc=desc, unit="step", unit_scale=True, file=sys.stderr)
 
 
-def run_ensemble(
+@dataclass(frozen=True)
+class EnsemblePlan:
+    """A validated ensemble specification: everything a batch of samples needs (picklable,
+    JSON-serialisable through ``to_dict``), so batches can run anywhere and be resumed."""
+
+    config: ModelConfig
+    steps: int
+    samples: int
+    seed: int | None
+    observables: tuple[str, ...]
+    times: tuple[int, ...]
+    snapshot_times: tuple[int, ...]
+    snapshot_samples: int
+    x0: int
+    hamming_windows: tuple[int, ...]
+
+    def to_dict(self) -> dict[str, Any]:
+        d = {k: getattr(self, k) for k in self.__dataclass_fields__}
+        d["config"] = self.config.to_dict()
+        d["observables"] = list(self.observables)
+        for k in ("times", "snapshot_times", "hamming_windows"):
+            d[k] = list(d[k])
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> EnsemblePlan:
+        d = dict(d)
+        d["config"] = ModelConfig.from_dict(d["config"])
+        for k in ("observables", "times", "snapshot_times", "hamming_windows"):
+            d[k] = tuple(d[k])
+        return cls(**d)
+
+    def empty_data(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
+        """Zeroed output arrays for samples ``lo:hi`` (all samples by default)."""
+        hi = self.samples if hi is None else hi
+        n, nt = hi - lo, len(self.times)
+        lx, ly = self.config.lx, self.config.ly
+        obs = self.observables
+        data: dict[str, np.ndarray] = {o: np.full((n, nt), np.nan) for o in obs if o in SCALARS}
+        if "activity" in obs:
+            data["activity"] = np.zeros((n, nt, ly), np.int64)
+        if "hamming_hist" in obs:
+            data["hamming_hist"] = np.zeros((n, len(self.hamming_windows) - 1, lx + 1), np.int64)
+        if "snapshots" in obs:
+            m = max(0, min(hi, self.snapshot_samples) - lo)
+            data["snapshots"] = np.zeros((m, len(self.snapshot_times), ly, lx), np.float64)
+            data["snapshot_bands"] = np.zeros((m, len(self.snapshot_times), lx), np.int64)
+        return data
+
+
+def plan_ensemble(
     config: ModelConfig,
     steps: int,
     samples: int,
@@ -212,27 +237,8 @@ def run_ensemble(
     snapshot_samples: int = 1,
     x0: int | None = None,
     hamming_windows: Sequence[int] | None = None,
-    threads: int | None = None,
-    batch_size: int | None = None,
-    progress: bool = False,
-    command: str | None = None,
-) -> EnsembleResult:
-    """Run ``samples`` independent samples for ``steps`` steps and record observables.
-
-    Sample ``i`` uses ``SeedSequence(seed).spawn(samples)[i]`` and equals
-    ``ShearModel(config, seed=that)`` stepped alone. Samples run in batches stepped by one
-    parallel kernel over all cores (``threads`` caps them).
-
-    Args:
-        observables: any of ``OBSERVABLES``; only these are computed and kept.
-        times: recording times in ``[0, steps]`` (strictly increasing); ``None``: ``0`` and 10
-            log-spaced times per decade up to ``steps``.
-        snapshot_times: times of the ``snapshots`` observable (default ``[steps]``), kept for
-            the first ``snapshot_samples`` samples.
-        x0: column of ``activity``/``sigma_cum`` (default ``Lx // 2``).
-        hamming_windows: edges of the time windows of ``hamming_hist`` (default: 4 per decade
-            from 1 to ``steps + 1``).
-    """
+) -> EnsemblePlan:
+    """Validate the arguments of ``run_ensemble`` (see there) into an ``EnsemblePlan``."""
     if not isinstance(config, ModelConfig):
         raise ValueError(f"config must be a core.ModelConfig, got {type(config).__name__}")
     steps = _check_count(steps, "steps", 0)
@@ -263,10 +269,9 @@ def run_ensemble(
             "avrho is undefined for ly=1: every element is on the band (no element off it)"
         )
     times_arr = log_times(steps) if times is None else _check_times(times, steps, "times")
-    snaps = "snapshots" in obs
     snap_arr = (
         _check_times([steps] if snapshot_times is None else snapshot_times, steps, "snapshot_times")
-        if snaps
+        if "snapshots" in obs
         else np.zeros(0, np.int64)
     )
     snapshot_samples = min(_check_count(snapshot_samples, "snapshot_samples", 0), samples)
@@ -283,82 +288,446 @@ def run_ensemble(
             raise ValueError("hamming_windows needs at least two edges")
     else:
         win = np.zeros(0, np.int64)
-    if threads is not None:
-        threads = _check_count(threads, "threads", 1)
-        if threads > numba.config.NUMBA_NUM_THREADS:
-            raise ValueError(
-                f"threads must be <= {numba.config.NUMBA_NUM_THREADS} (the cores numba may use), "
-                f"got {threads}"
-            )
-    n_threads = threads or numba.get_num_threads()
-    per_sample = lx * ly * (np.dtype(config.dtype).itemsize + 1) + 64 * lx
-    if batch_size is None:
-        batch_size = max(n_threads, min(samples, (256 << 20) // per_sample))
-    batch_size = min(_check_count(batch_size, "batch_size", 1), samples)
+    return EnsemblePlan(
+        config=config,
+        steps=steps,
+        samples=samples,
+        seed=None if seed is None else int(seed),
+        observables=obs,
+        times=tuple(int(t) for t in times_arr),
+        snapshot_times=tuple(int(t) for t in snap_arr),
+        snapshot_samples=snapshot_samples,
+        x0=int(x0),
+        hamming_windows=tuple(int(t) for t in win),
+    )
 
-    seeds = sample_seeds(seed, samples)
-    nt = times_arr.size
-    data: dict[str, np.ndarray] = {o: np.full((samples, nt), np.nan) for o in obs if o in SCALARS}
-    if "activity" in obs:
-        data["activity"] = np.zeros((samples, nt, ly), np.int64)
-    if "hamming_hist" in obs:
-        data["hamming_hist"] = np.zeros((samples, win.size - 1, lx + 1), np.int64)
-    if snaps:
-        data["snapshots"] = np.zeros((snapshot_samples, snap_arr.size, ly, lx), np.float64)
-        data["snapshot_bands"] = np.zeros((snapshot_samples, snap_arr.size, lx), np.int64)
-    block = max(1, min(steps, (16 << 20) // (8 * lx * batch_size))) if steps else 1
 
-    with _numba_threads(threads), _progress(steps * samples, progress, "ensemble") as bar:
-        for lo in range(0, samples, batch_size):
-            hi = min(samples, lo + batch_size)
-            n = hi - lo
-            state = BatchState(config, n)
-            rngs = [as_generator(s) for s in seeds[lo:hi]]
-            for j, rng in enumerate(rngs):
-                state.reset(j, rng)
-            rec = Recording(
-                n,
-                config,
-                times_arr,
-                width="width" in obs,
-                activity="activity" in obs,
-                x0=x0,
-                snapshot_times=snap_arr,
-                snapshot_samples=max(0, snapshot_samples - lo),
-                hamming_windows=win,
-            )
-            ab = state.ranges(config.refresh)
-            u = np.empty((n, block, lx))
-            done = 0
-            while True:  # at least once, so that steps=0 still records t=0
-                k = min(block, steps - done)
-                for j, rng in enumerate(rngs):
-                    rng.random(out=u[j, :k])  # the same stream as k draws of rng.random(lx)
-                state.advance(k, u, ab, rec, parallel=True)
-                done += k
-                if bar is not None:
-                    bar.update(k * n)
-                if done >= steps:
-                    break
-            for o in obs:
-                if o in SCALARS:
-                    data[o][lo:hi] = rec.rec_scalars[:, :, _REC_COLUMN[o]]
-            if "activity" in obs:
-                data["activity"][lo:hi] = rec.rec_act
-            if "hamming_hist" in obs:
-                data["hamming_hist"][lo:hi] = rec.hist
-            if snaps and lo < snapshot_samples:
-                m = min(hi, snapshot_samples) - lo
-                data["snapshots"][lo : lo + m] = rec.snap_fields[:m].transpose(0, 1, 3, 2)
-                data["snapshot_bands"][lo : lo + m] = rec.snap_bands[:m]
+class BatchRun:
+    """Samples ``lo:hi`` of a plan, advanced block by block; resumable from ``state()``."""
+
+    _STATE = ("fields", "bands", "prevs", "costs", "totals", "ts", "hams")
+    _REC = (
+        "rec_ptr",
+        "rec_scalars",
+        "act",
+        "rec_act",
+        "snap_ptr",
+        "snap_fields",
+        "snap_bands",
+        "win_ptr",
+        "hist",
+    )
+
+    def __init__(self, plan: EnsemblePlan, lo: int, hi: int) -> None:
+        self.plan, self.lo, self.hi = plan, lo, hi
+        n = hi - lo
+        c = plan.config
+        self.state = BatchState(c, n)
+        self.rngs = [as_generator(s) for s in sample_seeds(plan.seed, plan.samples)[lo:hi]]
+        for j, rng in enumerate(self.rngs):
+            self.state.reset(j, rng)
+        obs = plan.observables
+        self.rec = Recording(
+            n,
+            c,
+            np.asarray(plan.times, np.int64),
+            width="width" in obs,
+            activity="activity" in obs,
+            x0=plan.x0,
+            snapshot_times=np.asarray(plan.snapshot_times, np.int64),
+            snapshot_samples=max(0, plan.snapshot_samples - lo),
+            hamming_windows=np.asarray(plan.hamming_windows, np.int64),
+        )
+        self.ab = self.state.ranges(c.refresh)
+        self.done = 0
+        self.started = False
+        self.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
+
+    @property
+    def finished(self) -> bool:
+        # at least one kernel call, so that steps = 0 still records t = 0
+        return self.started and self.done >= self.plan.steps
+
+    def advance(self, max_steps: int | None = None) -> int:
+        """Run one block (at most ``max_steps`` steps); returns the steps taken."""
+        k = min(self.block, self.plan.steps - self.done)
+        if max_steps is not None:
+            k = min(k, max_steps)
+        n, lx = self.hi - self.lo, self.plan.config.lx
+        u = np.empty((n, max(k, 1), lx))
+        for j, rng in enumerate(self.rngs):
+            rng.random(out=u[j, :k])  # the same stream as k draws of rng.random(lx)
+        self.state.advance(k, u, self.ab, self.rec, parallel=True)
+        self.done += k
+        self.started = True
+        return k
+
+    def run(self, on_block=None) -> dict[str, np.ndarray]:
+        """Run to the end; ``on_block(batch_run, steps)`` is called after every block."""
+        while not self.finished:
+            k = self.advance()
+            if on_block is not None:
+                on_block(self, k)
+        return self.data()
+
+    def data(self) -> dict[str, np.ndarray]:
+        """This batch's observables (the plan's ``empty_data(lo, hi)`` layout)."""
+        plan, rec = self.plan, self.rec
+        out = plan.empty_data(self.lo, self.hi)
+        for o in plan.observables:
+            if o in SCALARS:
+                out[o][:] = rec.rec_scalars[:, :, _REC_COLUMN[o]]
+        if "activity" in out:
+            out["activity"][:] = rec.rec_act
+        if "hamming_hist" in out:
+            out["hamming_hist"][:] = rec.hist
+        if "snapshots" in out:
+            m = out["snapshots"].shape[0]
+            out["snapshots"][:] = rec.snap_fields[:m].transpose(0, 1, 3, 2)
+            out["snapshot_bands"][:] = rec.snap_bands[:m]
+        return out
+
+    def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+        """Everything needed to resume: arrays, and JSON-able meta (RNG states included)."""
+        arrays = {f"state__{k}": getattr(self.state, k) for k in self._STATE}
+        arrays |= {f"rec__{k}": getattr(self.rec, k) for k in self._REC}
+        meta = {
+            "lo": self.lo,
+            "hi": self.hi,
+            "done": self.done,
+            "started": self.started,
+            "rng_states": [r.bit_generator.state for r in self.rngs],
+        }
+        return arrays, meta
+
+    @classmethod
+    def from_arrays(cls, plan: EnsemblePlan, arrays, meta) -> BatchRun:
+        run = cls.__new__(cls)
+        run.plan, run.lo, run.hi = plan, meta["lo"], meta["hi"]
+        n = run.hi - run.lo
+        c = plan.config
+        run.state = BatchState(c, n)
+        for k in cls._STATE:
+            getattr(run.state, k)[...] = arrays[f"state__{k}"]
+        run.rec = Recording(
+            n,
+            c,
+            np.asarray(plan.times, np.int64),
+            width="width" in plan.observables,
+            activity="activity" in plan.observables,
+            x0=plan.x0,
+            snapshot_times=np.asarray(plan.snapshot_times, np.int64),
+            hamming_windows=np.asarray(plan.hamming_windows, np.int64),
+        )
+        for k in cls._REC:
+            setattr(run.rec, k, np.ascontiguousarray(arrays[f"rec__{k}"]))
+        run.rngs = []
+        for st in meta["rng_states"]:
+            rng = np.random.default_rng()
+            rng.bit_generator.state = st
+            run.rngs.append(rng)
+        run.ab = run.state.ranges(c.refresh)
+        run.done = meta["done"]
+        run.started = meta["started"]
+        run.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
+        return run
+
+
+def _run_batch_task(plan: EnsemblePlan, lo: int, hi: int, threads: int | None):
+    """One batch, as a picklable task for a distributed worker."""
+    with _numba_threads(threads):
+        return lo, hi, BatchRun(plan, lo, hi).run()
+
+
+def _default_batch_size(plan: EnsemblePlan, n_threads: int) -> int:
+    c = plan.config
+    per_sample = c.lx * c.ly * (np.dtype(c.dtype).itemsize + 1) + 64 * c.lx
+    return min(plan.samples, max(n_threads, (256 << 20) // per_sample))
+
+
+def _check_threads(threads):
+    if threads is None:
+        return None
+    threads = _check_count(threads, "threads", 1)
+    if threads > numba.config.NUMBA_NUM_THREADS:
+        raise ValueError(
+            f"threads must be <= {numba.config.NUMBA_NUM_THREADS} (the cores numba may use), "
+            f"got {threads}"
+        )
+    return threads
+
+
+def run_ensemble(
+    config: ModelConfig,
+    steps: int,
+    samples: int,
+    seed: int | None = 0,
+    observables: Iterable[str] = DEFAULT_OBSERVABLES,
+    times: Sequence[int] | np.ndarray | None = None,
+    *,
+    snapshot_times: Sequence[int] | None = None,
+    snapshot_samples: int = 1,
+    x0: int | None = None,
+    hamming_windows: Sequence[int] | None = None,
+    threads: int | None = None,
+    batch_size: int | None = None,
+    progress: bool = False,
+    command: str | None = None,
+    client=None,
+    checkpoint: str | os.PathLike | None = None,
+    checkpoint_every: float | None = None,
+) -> EnsembleResult:
+    """Run ``samples`` independent samples for ``steps`` steps and record observables.
+
+    Sample ``i`` uses ``SeedSequence(seed).spawn(samples)[i]`` and equals
+    ``ShearModel(config, seed=that)`` stepped alone. Samples run in batches stepped by one
+    parallel kernel over all cores (``threads`` caps them).
+
+    Args:
+        observables: any of ``OBSERVABLES``; only these are computed and kept.
+        times: recording times in ``[0, steps]`` (strictly increasing); ``None``: ``0`` and 10
+            log-spaced times per decade up to ``steps``.
+        snapshot_times: times of the ``snapshots`` observable (default ``[steps]``), kept for
+            the first ``snapshot_samples`` samples.
+        x0: column of ``activity``/``sigma_cum`` (default ``Lx // 2``).
+        hamming_windows: edges of the time windows of ``hamming_hist`` (default: 4 per decade
+            from 1 to ``steps + 1``).
+        client: a ``dask.distributed.Client``: batches become tasks on its workers (each task
+            on ``threads`` cores, default 1); the result is identical to the in-process run.
+        checkpoint: a file to which the whole state is written atomically every
+            ``checkpoint_every`` seconds; ``resume_ensemble(checkpoint)`` continues the run.
+    """
+    plan = plan_ensemble(
+        config,
+        steps,
+        samples,
+        seed,
+        observables,
+        times,
+        snapshot_times=snapshot_times,
+        snapshot_samples=snapshot_samples,
+        x0=x0,
+        hamming_windows=hamming_windows,
+    )
+    threads = _check_threads(threads)
+    if batch_size is not None:
+        batch_size = min(_check_count(batch_size, "batch_size", 1), plan.samples)
+    if checkpoint_every is not None and not (
+        isinstance(checkpoint_every, int | float) and checkpoint_every > 0
+    ):
+        raise ValueError(
+            f"checkpoint_every must be a number of seconds > 0, got {checkpoint_every!r}"
+        )
+    if (checkpoint is None) != (checkpoint_every is None):
+        raise ValueError("checkpoint and checkpoint_every go together: give both or neither")
+    if client is not None and checkpoint is not None:
+        raise ValueError(
+            "checkpoint applies to in-process runs; a distributed run is made "
+            "durable by `shearband sweep`, which keeps every finished batch"
+        )
+    command = command if command is not None else " ".join(sys.argv)
+    if client is not None:
+        data = _run_distributed(plan, client, threads or 1, batch_size, progress)
+        n_threads = threads or 1
+    else:
+        n_threads = threads or numba.get_num_threads()
+        bs = batch_size or _default_batch_size(plan, n_threads)
+        runner = _Runner(plan, bs, command, checkpoint, checkpoint_every)
+        data = runner.run(threads, progress)
+    return _result(plan, data, command, n_threads)
+
+
+def _result(plan: EnsemblePlan, data, command: str, n_threads: int) -> EnsembleResult:
     meta = {
         "version": __version__,
-        "command": command if command is not None else " ".join(sys.argv),
+        "command": command,
         "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "observables": list(obs),
-        "x0": int(x0),
-        "snapshot_times": snap_arr.tolist(),
-        "hamming_windows": win.tolist(),
+        "observables": list(plan.observables),
+        "x0": plan.x0,
+        "snapshot_times": list(plan.snapshot_times),
+        "hamming_windows": list(plan.hamming_windows),
         "threads": n_threads,
     }
-    return EnsembleResult(config, steps, samples, seed, times_arr, data, meta)
+    return EnsembleResult(
+        plan.config,
+        plan.steps,
+        plan.samples,
+        plan.seed,
+        np.asarray(plan.times, np.int64),
+        data,
+        meta,
+    )
+
+
+def _merge(data: dict[str, np.ndarray], part: dict[str, np.ndarray], lo: int) -> None:
+    for k, v in part.items():
+        data[k][lo : lo + v.shape[0]] = v
+
+
+def _run_distributed(plan, client, threads, batch_size, progress):
+    from dask.distributed import as_completed
+
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    bs = batch_size or max(
+        1, min(_default_batch_size(plan, 1), -(-plan.samples // (2 * n_workers)))
+    )
+    futures = [
+        client.submit(_run_batch_task, plan, lo, min(plan.samples, lo + bs), threads, pure=False)
+        for lo in range(0, plan.samples, bs)
+    ]
+    data = plan.empty_data()
+    with _progress(plan.steps * plan.samples, progress, "ensemble") as bar:
+        for fut in as_completed(futures):
+            lo, hi, part = fut.result()
+            _merge(data, part, lo)
+            if bar is not None:
+                bar.update(plan.steps * (hi - lo))
+    return data
+
+
+CHECKPOINT_FORMAT = "shearband-checkpoint-1"
+
+
+class _Runner:
+    """In-process batches in sample order, with optional periodic atomic checkpoints."""
+
+    def __init__(self, plan, batch_size, command, checkpoint=None, every=None):
+        self.plan, self.batch_size, self.command = plan, batch_size, command
+        self.checkpoint = None if checkpoint is None else Path(checkpoint)
+        self.every = every
+        self.data = plan.empty_data()
+        self.next_lo = 0  # first sample of the batch not yet started
+        self.current: BatchRun | None = None
+        self.extra_meta: dict[str, Any] = {}
+
+    def run(self, threads, progress) -> dict[str, np.ndarray]:
+        import time
+
+        plan = self.plan
+        last = time.monotonic()
+        cur = self.current  # batches run in sample order: all before cur.lo are done
+        done_steps = (
+            self.next_lo * plan.steps
+            if cur is None
+            else (cur.lo * plan.steps + cur.done * (cur.hi - cur.lo))
+        )
+        with (
+            _numba_threads(threads),
+            _progress(plan.steps * plan.samples, progress, "ensemble") as bar,
+        ):
+            if bar is not None:
+                bar.update(done_steps)
+            while True:
+                if self.current is None:
+                    if self.next_lo >= plan.samples:
+                        break
+                    hi = min(plan.samples, self.next_lo + self.batch_size)
+                    self.current = BatchRun(plan, self.next_lo, hi)
+                    self.next_lo = hi
+                run = self.current
+                while not run.finished:
+                    k = run.advance()
+                    if bar is not None:
+                        bar.update(k * (run.hi - run.lo))
+                    if self.checkpoint is not None and time.monotonic() - last >= self.every:
+                        self.save_checkpoint()
+                        last = time.monotonic()
+                _merge(self.data, run.data(), run.lo)
+                self.current = None
+        return self.data
+
+    def save_checkpoint(self) -> Path:
+        arrays = {f"data__{k}": v for k, v in self.data.items()}
+        meta = {
+            "format": CHECKPOINT_FORMAT,
+            "version": __version__,
+            "plan": self.plan.to_dict(),
+            "batch_size": self.batch_size,
+            "next_lo": self.next_lo,
+            "command": self.command,
+            "current": None,
+            **self.extra_meta,
+        }
+        if self.current is not None:
+            a, m = self.current.to_arrays()
+            arrays |= a
+            meta["current"] = m
+        return atomic_savez(self.checkpoint, arrays, meta, compress=False)
+
+    @classmethod
+    def load(cls, path) -> _Runner:
+        arrays, meta = read_npz(path, CHECKPOINT_FORMAT, "checkpoint")
+        plan = EnsemblePlan.from_dict(meta["plan"])
+        r = cls(plan, meta["batch_size"], meta["command"], path, None)
+        for k in r.data:
+            r.data[k][...] = arrays[f"data__{k}"]
+        r.next_lo = meta["next_lo"]
+        if meta["current"] is not None:
+            r.current = BatchRun.from_arrays(plan, arrays, meta["current"])
+        known = {"format", "version", "plan", "batch_size", "next_lo", "command", "current"}
+        r.extra_meta = {k: v for k, v in meta.items() if k not in known}
+        return r
+
+
+def resume_ensemble(
+    checkpoint: str | os.PathLike,
+    *,
+    checkpoint_every: float | None = None,
+    threads: int | None = None,
+    progress: bool = False,
+) -> EnsembleResult:
+    """Continue a run from its checkpoint; the result equals the uninterrupted run's."""
+    runner = _Runner.load(checkpoint)
+    runner.every = checkpoint_every
+    if checkpoint_every is None:
+        runner.checkpoint = None
+    threads = _check_threads(threads)
+    data = runner.run(threads, progress)
+    return _result(runner.plan, data, runner.command, threads or numba.get_num_threads())
+
+
+def atomic_savez(path, arrays: dict[str, np.ndarray], meta: dict[str, Any], compress=True):
+    """Write ``arrays`` and JSON ``meta`` to ``path`` atomically (temp file, fsync, rename).
+
+    A reader sees the old file or the new one, never a partial one, whenever the writer dies.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = dict(arrays)
+    arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
+    fd, tmp = tempfile.mkstemp(prefix=path.name + ".", suffix=".tmp", dir=path.parent)
+    umask = os.umask(0)
+    os.umask(umask)
+    try:
+        os.fchmod(fd, 0o666 & ~umask)  # mkstemp's 0600 would hide results from other users
+        with os.fdopen(fd, "wb") as f:
+            (np.savez_compressed if compress else np.savez)(f, **arrays)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def read_npz(path, fmt: str, what: str) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
+    """Read a file written by ``atomic_savez``; a truncated or corrupt file is a ValueError
+    (zip CRCs are checked on every member), never silently used."""
+    path = Path(path)
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}  # reads every member: CRC-checked
+        meta = json.loads(bytes(arrays.pop("meta")).decode())
+    except FileNotFoundError:
+        raise
+    except Exception as e:  # zipfile.BadZipFile, bad CRC, KeyError, JSON errors, EOF...
+        raise ValueError(
+            f"{path} is not a readable shearband {what} (corrupt or truncated): {e}"
+        ) from e
+    if meta.get("format") != fmt:
+        raise ValueError(
+            f"{path}: not a shearband {what} (format {meta.get('format')!r}, expected {fmt!r})"
+        )
+    return arrays, meta
