@@ -239,9 +239,10 @@ def build_parser() -> argparse.ArgumentParser:
     q.add_argument("--out", default=None, help="where to write the PNGs (default: dir)")
     q.set_defaults(func=_plot)
 
-    from . import bench, reproduce  # each module registers its own sub-command
+    from . import bench, reproduce, sweep  # each module registers its own sub-command
 
     reproduce.add_parser(sub)
+    sweep.add_parser(sub)
     bench.add_parser(sub)
     return p
 
