@@ -9,39 +9,19 @@ while every sub-env sees exactly the stream a single env would draw.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
 from core._batch import BatchState
 
-from .params import EnvParams, refresh_from_action, reward
+from . import _kernels as KK
+from .params import EnvParams, not_finite_error
 
-# Each sub-env's generator is asked for this many doubles at a time (whole rows of Lx).
-_BUFFER_DOUBLES = 1024
+# Each sub-env's generator is asked for this many doubles at a time (whole rows of Lx): a
+# generator call costs about 1 us plus 3 ns a double.
+_BUFFER_DOUBLES = 2048
+# From this many lattices on, observations are written by both cores (thread start-up ~5 us).
+_PARALLEL_OBSERVE = 64
 
 BAND_RGB = (230, 40, 40)
-
-
-@njit(cache=True)
-def _fill_obs(fields, bands, unit, out):
-    """``out[i, 0, y, x] = fields[i, x, y] / unit`` as float32; ``out[i, 1]`` marks the band.
-
-    ``unit`` is 1.0, or ``levels`` for quantised fields (the same division as
-    ``BatchState.public_field``).
-    """
-    n, lx, ly = fields.shape
-    for i in range(n):
-        f = fields[i]
-        o = out[i, 0]
-        for y in range(ly):
-            for x in range(lx):
-                o[y, x] = f[x, y] / unit
-        if out.shape[1] > 1:
-            ob = out[i, 1]
-            for y in range(ly):
-                for x in range(lx):
-                    ob[y, x] = 0.0
-            for x in range(lx):
-                ob[bands[i, x], x] = 1.0
 
 
 class _Engine:
@@ -53,54 +33,51 @@ class _Engine:
         self.parallel = parallel
         self.state = BatchState(params.model, n)
         self.lx, self.ly = params.lx, params.ly
-        self.n_free = self.lx * (self.ly - 1)
-        # Quantised dtypes keep grid integers: sums and costs are in units of 1 / levels.
-        self.levels = self.state.levels
-        self.unit = float(self.levels) if self.levels else 1.0
+        self.levels = self.state.levels  # quantised dtypes keep grid integers k = rho * levels
         self.u = np.zeros((n, 1, self.lx), np.float64)  # this step's uniforms, one row per env
         self.ab = self.state.ranges(params.model.refresh)  # (n, 1, 2); fixed in "paper" mode
-        self._ranges = np.empty((n, 2), np.float64)
+        self._mode = KK.ENDPOINTS if params.action_mode == "endpoints" else KK.CENTER_WIDTH
+        if params.task == "stress_limit":
+            self._task = (KK.STRESS_LIMIT, params.stress_limit, params.stress_penalty)
+        else:
+            self._task = (KK.SHEAR_WORK, 0.0, params.work_cost)
+        self._off = np.zeros(n, np.float64)  # mass off each band at the last observe()
+        self._no_rewards = np.zeros(0, np.float64)
 
     def set_actions(self, x: np.ndarray) -> None:
-        """Store the refresh ranges of checked actions ``x`` (float64, ``(n, 2)``)."""
-        if self.params.action_mode != "paper":
-            refresh_from_action(x, self.params.action_mode, out=self._ranges)
-            self.ab = self.state.ranges(self._ranges)
+        """Store the refresh ranges of shape-checked actions ``x`` (float64, ``(n, 2)``)."""
+        if self.params.action_mode == "paper":
+            return
+        ranges = self.ab[:, 0, :] if not self.levels else np.empty((self.n, 2))
+        bad = KK.map_actions(x, self._mode, ranges)
+        if bad >= 0:
+            raise not_finite_error(x, bad, vector=self.n > 1 or x.shape[0] > 1)
+        if self.levels:  # to grid units, as the kernel wants them
+            self.ab = self.state.ranges(ranges)
 
-    def _densities(self, v: np.ndarray) -> np.ndarray:
-        """Sums in the field's units as densities (``BatchState.avrho``'s arithmetic)."""
-        return v / self.levels if self.levels else v
-
-    def off_band(self) -> np.ndarray:
-        """Sum of each field off its current band, ``total - S(P*)``."""
-        s = self.state
-        return s.totals[:, 0] + s.totals[:, 1] - s.costs
-
-    def advance(self) -> np.ndarray:
-        """One step of every lattice with ``self.u`` and the stored ranges; the rewards."""
-        before = self.off_band()
+    def advance(self) -> None:
+        """One step of every lattice with ``self.u`` and the stored ranges."""
         self.state.advance(1, self.u, self.ab, parallel=self.parallel)
-        compaction = self._densities((self.off_band() - before) / self.lx)
-        stress = self._densities(self.state.costs / self.lx)
-        return reward(self.params, compaction, stress)
 
-    def observe(self) -> np.ndarray:
-        """A fresh float32 ``(n, C, Ly, Lx)`` observation of every lattice."""
-        out = np.empty((self.n, self.params.n_channels, self.ly, self.lx), np.float32)
-        _fill_obs(self.state.fields, self.state.bands, self.unit, out)
-        return out
-
-    def stats(self) -> dict[str, np.ndarray]:
-        """The info quantities of every lattice as fresh arrays (see the env's docstring)."""
+    def observe(self, rewards: bool) -> tuple[np.ndarray, np.ndarray | None, dict]:
+        """Fresh observations ``(n, C, Ly, Lx)`` float32, the rewards since the last call (if
+        ``rewards``) and the info arrays (see the env's docstring)."""
         s = self.state
-        h = s.hams
-        return {
-            "t": s.ts.copy(),
-            "band": s.bands.copy(),
-            "band_density": self._densities(s.costs / self.lx),
-            "avrho": self._densities((s.totals[:, 0] + s.totals[:, 1] - s.costs) / self.n_free),
-            "hamming": np.where(h >= 0, h / self.lx, np.nan),
-        }
+        n = self.n
+        obs = np.empty((n, self.params.n_channels, self.ly, self.lx), np.float32)
+        r = np.empty(n, np.float64) if rewards else self._no_rewards
+        bd, av, hm = np.empty(n), np.empty(n), np.empty(n)
+        task, limit, weight = self._task
+        kernel = (
+            KK.observe_parallel if self.parallel and n >= _PARALLEL_OBSERVE else (KK.observe_serial)
+        )
+        kernel(
+            s.fields, s.bands, s.costs, s.totals, s.hams, self.levels, task, limit, weight,
+            self._off, r, bd, av, hm, obs,
+        )  # fmt: skip
+        stats = {"t": s.ts.copy(), "band": s.bands.copy(), "band_density": bd, "avrho": av}
+        stats["hamming"] = hm
+        return obs, (r if rewards else None), stats
 
     def rgb(self, i: int, scale: int) -> np.ndarray:
         """Lattice ``i`` as a uint8 ``(Ly*scale, Lx*scale, 3)`` image, band in red."""
@@ -142,7 +119,7 @@ class _UniformStreams:
         self.buf = np.zeros((n, self.rows, lx), np.float64)
         self.ptr = np.full(n, self.rows, np.int64)  # next unread row; == rows: empty
         self.gens: list[np.random.Generator | None] = [None] * n
-        self._ar = np.arange(n)
+        self._no_skip = np.zeros(n, np.bool_)
 
     def seed(self, i: int, gen: np.random.Generator) -> None:
         """Give sub-env ``i`` a new generator; what was buffered from the old one is dropped."""
@@ -172,15 +149,9 @@ class _UniformStreams:
 
     def next_rows(self, out: np.ndarray, skip: np.ndarray | None = None) -> None:
         """Write every sub-env's next row into ``out[:, 0, :]``; ``skip``: envs that draw none."""
+        skip = self._no_skip if skip is None else skip
         empty = self.ptr >= self.rows
-        if skip is not None:
-            empty &= ~skip
-        for i in np.flatnonzero(empty):
-            self._refill(i)
-        if skip is None:
-            out[:, 0, :] = self.buf[self._ar, self.ptr]
-            self.ptr += 1
-        else:
-            take = ~skip
-            out[take, 0, :] = self.buf[self._ar[take], self.ptr[take]]
-            self.ptr[take] += 1
+        if empty.any():
+            for i in np.flatnonzero(empty & ~skip):
+                self._refill(i)
+        KK.next_rows(self.buf, self.ptr, skip, out)

@@ -16,6 +16,8 @@ import numpy as np
 
 from core import ModelConfig
 
+from . import _kernels as KK
+
 TASKS = ("stress_limit", "shear_work")
 ACTION_MODES = ("center_width", "endpoints", "paper")
 
@@ -137,7 +139,8 @@ class EnvParams:
 def check_actions(actions: Any, n: int | None) -> np.ndarray:
     """Actions as a float64 ``(n, 2)`` array (``n=None``: one action of shape ``(2,)``).
 
-    Raises ValueError for a wrong shape, a non-numeric value, NaN or infinity.
+    Raises ValueError for a wrong shape or a non-numeric value; ``refresh_from_action`` and the
+    envs reject NaN and infinity.
     """
     what = "action" if n is None else "actions"
     want = (2,) if n is None else (n, 2)
@@ -149,36 +152,36 @@ def check_actions(actions: Any, n: int | None) -> np.ndarray:
         ) from None
     if x.shape != want:
         raise ValueError(f"{what} must have shape {want}, got shape {x.shape}")
-    if not np.isfinite(x).all():
-        bad = np.argwhere(~np.isfinite(x.reshape(-1, 2)).all(axis=1)).ravel()
-        where = "" if n is None else f" (sub-env(s) {bad.tolist()})"
-        raise ValueError(f"{what} must be finite, got NaN or inf{where}: {x.tolist()}")
     return x.reshape(-1, 2)
 
 
-def refresh_from_action(x: np.ndarray, mode: str, out: np.ndarray | None = None) -> np.ndarray:
-    """Map actions ``x`` (float64, ``(n, 2)``, finite) to refresh ranges ``(a, b)``, ``(n, 2)``.
+def not_finite_error(x: np.ndarray, bad: int, vector: bool) -> ValueError:
+    if vector:
+        return ValueError(
+            f"actions must be finite, got NaN or inf in sub-env(s) "
+            f"{np.flatnonzero(~np.isfinite(x).all(axis=1)).tolist()}: {x[bad].tolist()}"
+        )
+    return ValueError(f"action must be finite, got NaN or inf: {x[0].tolist()}")
+
+
+def refresh_from_action(x: Any, mode: str, out: np.ndarray | None = None) -> np.ndarray:
+    """Map actions ``x`` (``(n, 2)`` or ``(2,)``, finite) to refresh ranges ``(a, b)``, ``(n, 2)``.
 
     Values outside ``[-1, 1]`` are clipped first. ``center_width``: ``m = (x0 + 1) / 2`` is the
     centre, ``f = (x1 + 1) / 2`` the width as a fraction of the widest range centred on ``m``:
     ``a = m - f * min(m, 1 - m)``, ``b = m + f * min(m, 1 - m)``. ``endpoints``: ``(x0 + 1) / 2``
     and ``(x1 + 1) / 2``, sorted. Both give ``0 <= a <= b <= 1`` in floating point, and the
-    paper's ``(0, 1)`` exactly for ``(0, 1)`` resp. ``(-1, 1)``.
+    paper's ``(0, 1)`` exactly for ``(0, 1)`` resp. ``(-1, 1)``. (The envs use this kernel.)
     """
-    x = np.clip(x, -1.0, 1.0)
+    codes = {"center_width": KK.CENTER_WIDTH, "endpoints": KK.ENDPOINTS}
+    if mode not in codes:
+        raise ValueError(f"action_mode must be 'center_width' or 'endpoints', got {mode!r}")
+    x = np.ascontiguousarray(x, dtype=np.float64).reshape(-1, 2)
     if out is None:
         out = np.empty_like(x)
-    u0 = (x[:, 0] + 1.0) * 0.5
-    u1 = (x[:, 1] + 1.0) * 0.5
-    if mode == "center_width":
-        r = u1 * np.minimum(u0, 1.0 - u0)  # <= min(m, 1 - m) after rounding, as u1 <= 1
-        np.subtract(u0, r, out=out[:, 0])
-        np.add(u0, r, out=out[:, 1])
-    elif mode == "endpoints":
-        np.minimum(u0, u1, out=out[:, 0])
-        np.maximum(u0, u1, out=out[:, 1])
-    else:
-        raise ValueError(f"action_mode {mode!r} has no action mapping")
+    bad = KK.map_actions(x, codes[mode], out)
+    if bad >= 0:
+        raise not_finite_error(x, bad, vector=x.shape[0] > 1)
     return out
 
 
@@ -197,11 +200,3 @@ def action_from_refresh(a: float, b: float, mode: str) -> np.ndarray:
     else:
         raise ValueError(f"action_mode must be 'center_width' or 'endpoints', got {mode!r}")
     return np.array(x, dtype=np.float32)
-
-
-def reward(params: EnvParams, compaction: np.ndarray, stress: np.ndarray) -> np.ndarray:
-    """The task's reward from the step's compaction ``c_t`` and the new band's stress (arrays)."""
-    if params.task == "stress_limit":
-        excess = np.maximum(stress - params.stress_limit, 0.0)
-        return compaction - params.stress_penalty * excess
-    return compaction - params.work_cost * stress

@@ -61,8 +61,8 @@ class ShearBandSB3VecEnv(VecEnv):
     def reset(self) -> np.ndarray:
         if any(self._options):
             raise ValueError(f"ShearBand-v0 takes no reset options, got {self._options}")
-        obs, _ = self.venv.reset(seed=list(self._seeds))
-        self.reset_infos = _info_dicts(self.venv._engine.stats())
+        obs, stats, _ = self.venv._reset(list(self._seeds), None)
+        self.reset_infos = _info_dicts(stats)
         self._reset_seeds()
         self._reset_options()
         return obs

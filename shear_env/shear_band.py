@@ -194,9 +194,10 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         _check_no_options(options)
         self._engine.state.reset(0, self.np_random)
         self._started = True
+        obs, _, self._stats = self._engine.observe(rewards=False)
         if self.render_mode == "human":
             self.render()
-        return self._engine.observe()[0], self._info()
+        return obs[0], self._info()
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if not self._started:
@@ -204,13 +205,14 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         if self.params.action_mode != "paper":
             self._engine.set_actions(check_actions(action, None))
         self.np_random.random(out=self._engine.u)
-        r = self._engine.advance()
+        self._engine.advance()
+        obs, r, self._stats = self._engine.observe(rewards=True)
         if self.render_mode == "human":
             self.render()
-        return self._engine.observe()[0], float(r[0]), False, False, self._info()
+        return obs[0], float(r[0]), False, False, self._info()
 
     def _info(self) -> dict[str, Any]:
-        s = self._engine.stats()
+        s = self._stats
         return {
             "t": int(s["t"][0]),
             "band": s["band"][0],
@@ -241,7 +243,7 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
                 'render_mode="human" needs matplotlib: pip install matplotlib'
             ) from e
         frame = self._engine.rgb(0, 1)
-        s = self._engine.stats()
+        s = self._stats
         title = (
             f"t = {int(s['t'][0])}   band density = {s['band_density'][0]:.3f}   "
             f"<rho> = {s['avrho'][0]:.3f}"
@@ -359,6 +361,11 @@ class ShearBandVectorEnv(VectorEnv):
         seed: int | list[int | None] | None = None,
         options: dict[str, Any] | None = None,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        obs, stats, mask = self._reset(seed, options)
+        return obs, self._vector_info(stats, mask)
+
+    def _reset(self, seed, options) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None]:
+        """The reset as arrays: obs, stats, and the reset mask (None: all)."""
         n = self.num_envs
         if seed is None or isinstance(seed, int | np.integer):
             first = _check_seed(seed)
@@ -384,7 +391,8 @@ class ShearBandVectorEnv(VectorEnv):
             self._reset_one(i, seeds[i])
         self._autoreset[idx] = False
         self._started = True
-        return self._engine.observe(), self._vector_info(self._engine.stats(), mask)
+        obs, _, stats = self._engine.observe(rewards=False)
+        return obs, stats, mask
 
     def _reset_one(self, i: int, seed: int | None = None) -> None:
         if seed is not None or self._streams.gens[i] is None:
@@ -421,7 +429,7 @@ class ShearBandVectorEnv(VectorEnv):
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
             pending = self._autoreset.copy()
         self._streams.next_rows(eng.u, skip=pending)
-        rewards = eng.advance()
+        eng.advance()
         terminated = np.zeros(self.num_envs, np.bool_)
         if self.max_episode_steps is None:
             truncated = np.zeros(self.num_envs, np.bool_)
@@ -430,15 +438,17 @@ class ShearBandVectorEnv(VectorEnv):
         if pending is not None:  # these were stepped for nothing; their reset replaces it
             for i in np.flatnonzero(pending):
                 self._reset_one(i)
-            rewards[pending] = 0.0
             truncated[pending] = False
-        obs, stats, final = eng.observe(), eng.stats(), None
+        obs, rewards, stats = eng.observe(rewards=True)
+        final = None
+        if pending is not None:
+            rewards[pending] = 0.0
         done = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final = (done, obs[done], stats)
             for i in np.flatnonzero(done):
                 self._reset_one(i)
-            obs, stats = eng.observe(), eng.stats()
+            obs, _, stats = eng.observe(rewards=False)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
             self._autoreset = done
         return obs, rewards, terminated, truncated, stats, final
@@ -449,9 +459,10 @@ class ShearBandVectorEnv(VectorEnv):
         """Gymnasium's vector info: each key an array (0 where ``mask`` is False) and ``_key``."""
         infos: dict[str, Any] = {}
         if mask is None:
+            ones = np.ones(self.num_envs, np.bool_)
             for k, v in stats.items():
                 infos[k] = v
-                infos["_" + k] = np.ones(self.num_envs, np.bool_)
+                infos["_" + k] = ones.copy()
             return infos
         for k, v in stats.items():
             w = np.zeros_like(v)
