@@ -124,7 +124,7 @@ def test_sweep_cli_reads_toml(tmp_path, capsys):
     cfg = tmp_path / "s.toml"
     cfg.write_text("steps = 30\nsamples = 2\n[grid]\nlx = [6, 8]\nrho_init = 0.3\n")
     assert main(["sweep", str(cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 0
-    assert "2 points, 2 chunks computed" in capsys.readouterr().out
+    assert "2 points, 4 chunks computed" in capsys.readouterr().out  # 1 sample per chunk
     r = core.load_result(tmp_path / "o" / "lx=6_rho_init=0.3.npz")
     assert r.config.rho_init == 0.3 and r.meta["command"].startswith("shearband sweep")
     (tmp_path / "bad.toml").write_text("steps = [")
