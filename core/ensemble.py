@@ -326,10 +326,18 @@ class BatchRun:
         self.rngs = [as_generator(s) for s in sample_seeds(plan.seed, plan.samples)[lo:hi]]
         for j, rng in enumerate(self.rngs):
             self.state.reset(j, rng)
+        self.rec = self._recording(plan, lo, hi)
+        self.ab = self.state.ranges(c.refresh)
+        self.done = 0
+        self.started = False
+        self.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
+
+    @staticmethod
+    def _recording(plan: EnsemblePlan, lo: int, hi: int) -> Recording:
         obs = plan.observables
-        self.rec = Recording(
-            n,
-            c,
+        return Recording(
+            hi - lo,
+            plan.config,
             np.asarray(plan.times, np.int64),
             width="width" in obs,
             activity="activity" in obs,
@@ -338,10 +346,6 @@ class BatchRun:
             snapshot_samples=max(0, plan.snapshot_samples - lo),
             hamming_windows=np.asarray(plan.hamming_windows, np.int64),
         )
-        self.ab = self.state.ranges(c.refresh)
-        self.done = 0
-        self.started = False
-        self.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
 
     @property
     def finished(self) -> bool:
@@ -409,16 +413,7 @@ class BatchRun:
         run.state = BatchState(c, n)
         for k in cls._STATE:
             getattr(run.state, k)[...] = arrays[f"state__{k}"]
-        run.rec = Recording(
-            n,
-            c,
-            np.asarray(plan.times, np.int64),
-            width="width" in plan.observables,
-            activity="activity" in plan.observables,
-            x0=plan.x0,
-            snapshot_times=np.asarray(plan.snapshot_times, np.int64),
-            hamming_windows=np.asarray(plan.hamming_windows, np.int64),
-        )
+        run.rec = cls._recording(plan, run.lo, run.hi)
         for k in cls._REC:
             setattr(run.rec, k, np.ascontiguousarray(arrays[f"rec__{k}"]))
         run.rngs = []
