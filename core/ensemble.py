@@ -302,6 +302,11 @@ def plan_ensemble(
     )
 
 
+def _block_steps(plan: EnsemblePlan, n: int) -> int:
+    """Steps per kernel call: the uniforms of a block stay below 16 MiB."""
+    return max(1, min(plan.steps, (16 << 20) // (8 * plan.config.lx * n))) if plan.steps else 1
+
+
 class BatchRun:
     """Samples ``lo:hi`` of a plan, advanced block by block; resumable from ``state()``."""
 
@@ -330,7 +335,7 @@ class BatchRun:
         self.ab = self.state.ranges(c.refresh)
         self.done = 0
         self.started = False
-        self.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
+        self.block = _block_steps(plan, n)
 
     @staticmethod
     def _recording(plan: EnsemblePlan, lo: int, hi: int) -> Recording:
@@ -424,7 +429,7 @@ class BatchRun:
         run.ab = run.state.ranges(c.refresh)
         run.done = meta["done"]
         run.started = meta["started"]
-        run.block = max(1, min(plan.steps, (16 << 20) // (8 * c.lx * n))) if plan.steps else 1
+        run.block = _block_steps(plan, n)
         return run
 
 
