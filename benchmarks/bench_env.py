@@ -8,7 +8,8 @@ Rows (16 x 16 site lattice, periodic, default task, band channel on):
   - ``SyncVectorEnv`` over single envs (``vectorization_mode="sync"``) at N = 16 and 256;
   - the SB3 adapter ``make_sb3_vec_env`` at N = 256 (step_async + step_wait);
   - the bare kernel: ``BatchState.advance(1, u, ab, parallel=True)`` on N lattices with
-    pre-drawn uniforms (what one vector step cannot avoid), and with 64 steps per call;
+    pre-drawn uniforms and the refresh ranges of the vector-env rows' actions (what one vector
+    step cannot avoid), and with 64 steps per call;
   - Gymnasium's CartPole: single env and its native vector env at N = 16 and 256, for scale.
 Actions are drawn once, before timing. The rows are timed in turn, several rounds over, and each
 keeps its best round (the least disturbed by other processes; the median is in the JSON); an
@@ -115,16 +116,23 @@ def sb3_env(n):
 
 
 def bare_kernel(n, nsteps):
+    """``BatchState.advance`` alone, with the refresh ranges of the vector-env rows' actions."""
     env = shear_env.ShearBandVectorEnv(n)
+    env.action_space.seed(0)
+    abs_ = [
+        shear_env.refresh_from_action(env.action_space.sample(), "center_width")[:, None, :]
+        for _ in range(8)
+    ]
     state = BatchState(env.config, n)
     rng = np.random.default_rng(0)
     for i in range(n):
         state.reset(i, rng)
     u = rng.random((n, nsteps, env.config.lx))
-    ab = state.ranges((0.0, 1.0))
+    k = [0]
 
     def step():
-        state.advance(nsteps, u, ab, parallel=True)
+        k[0] = (k[0] + 1) & 7
+        state.advance(nsteps, u, abs_[k[0]], parallel=True)
 
     return step, n * nsteps
 

@@ -19,6 +19,7 @@ from core import ModelConfig
 from . import _kernels as KK
 
 TASKS = ("stress_limit", "shear_work")
+ENV_LATTICES = ("site", "tilted")
 ACTION_MODES = ("center_width", "endpoints", "paper")
 
 
@@ -68,6 +69,11 @@ class EnvParams:
         set_ = object.__setattr__
         if not isinstance(self.model, ModelConfig):
             raise ValueError(f"config must be a core.ModelConfig, got {type(self.model).__name__}")
+        if self.model.lattice not in ENV_LATTICES:
+            raise ValueError(
+                f"lattice must be one of {', '.join(map(repr, ENV_LATTICES))} for the "
+                f"environment (its observation is the (Ly, Lx) image), got {self.model.lattice!r}"
+            )
         if self.model.ly < 2:
             raise ValueError(
                 f"ly must be >= 2 for the environment (the mean density off the band, avrho, "

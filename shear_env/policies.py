@@ -100,6 +100,10 @@ def sanity_table(
     )
     policies: list[Policy] = [ConstantRange(a, b) for a, b in grid] + [rule]
     ret = episode_returns(policies, seeds, task=task, **env_kwargs)
+    # No policy can compact more than everything off the band up to density 1.
+    probe = ShearBandVectorEnv(len(seeds), **env_kwargs)
+    _, info = probe.reset(seed=[int(s) for s in seeds])
+    bound = float(((probe.params.ly - 1) * (1.0 - info["avrho"])).mean())
     mean = ret.mean(axis=1)
     order = np.argsort(-mean[:-1])
     paper = grid.index((0.0, 1.0))
@@ -108,6 +112,7 @@ def sanity_table(
         "constant": [(grid[i], float(mean[i]), float(ret[i].std())) for i in order],
         "paper": float(mean[paper]),
         "rule": (type(rule).__name__, float(mean[-1]), float(ret[-1].std())),
+        "upper_bound": bound,
     }
 
 
@@ -121,10 +126,12 @@ def main(argv: Sequence[str] | None = None) -> None:
         tab = sanity_table(task, range(args.seeds), args.step)
         print(f"task={task}  ({args.seeds} seeds, 16x16, {MAX_EPISODE_STEPS} steps)")
         for (a, b), m, s in tab["constant"][:5]:
-            print(f"  constant [{a:.1f}, {b:.1f}]   return {m:7.2f} +- {s:.2f}")
-        print(f"  constant [0.0, 1.0] (paper) return {tab['paper']:7.2f}")
+            print(f"  {f'constant [{a:g}, {b:g}]':<28} return {m:7.2f} +- {s:.2f}")
+        print(f"  {'constant [0, 1] (the paper)':<28} return {tab['paper']:7.2f}")
         name, m, s = tab["rule"]
-        print(f"  {name:<24} return {m:7.2f} +- {s:.2f}   ({time.perf_counter() - t0:.1f} s)")
+        print(f"  {name:<28} return {m:7.2f} +- {s:.2f}")
+        print(f"  {'upper bound, any policy':<28} return {tab['upper_bound']:7.2f}")
+        print(f"  ({len(tab['constant'])} constant ranges, {time.perf_counter() - t0:.1f} s)")
 
 
 if __name__ == "__main__":

@@ -110,10 +110,16 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
       return is the total compaction minus ``work_cost`` times the total shear work (the
       difference, not the ratio, so the reward stays finite when the stress vanishes).
 
-    Rewards are finite (``c_t`` in ``[0, 1]``, the penalty at most ``stress_penalty`` resp.
-    ``work_cost``). No constant action solves either task: on 16 x 16 with the defaults the
-    best constant ranges are beaten by simple feedback rules (``shear_env.policies``; the
-    numbers are in ``docs/env.md``).
+    Rewards are finite: ``c_t`` lies in ``[0, 1]``, the penalty in ``[0, stress_penalty]``
+    resp. ``[0, work_cost]``; a return is at most ``(Ly - 1) * (1 - avrho(0))`` (about 7.0 on
+    16 x 16). No constant action solves either task. With the defaults (16 x 16, 256 steps, 8
+    seeds) the best of 231 constant ranges returns 2.70 (``[0, 0.75]``) on ``stress_limit``
+    and 1.94 (the paper's ``[0, 1]``) on ``shear_work``, while one-line feedback rules return
+    4.49 (``StressGuard``: ``[1, 1]`` while the stress is below the limit minus 0.05, else a
+    band of exactly the limit) and 6.54 (``CompactThenDilate``: ``[1, 1]`` until
+    ``avrho = 0.98``, then ``[0, 0]``). The paper's no-op returns -41.2 on ``stress_limit``: its
+    band density creeps up to 0.5 and fluctuates above it. ``python -m shear_env.policies``
+    reproduces these numbers; ``docs/env.md`` discusses them.
 
     ## Starting State
 
@@ -134,12 +140,14 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
 
     | keyword          | default          | meaning                                              |
     |------------------|------------------|------------------------------------------------------|
-    | `lattice`        | `"site"`         | `"site"` or `"tilted"` (see `core.ModelConfig`)       |
+    | `lattice`        | `"site"`         | `"site"` or `"tilted"` (see `core.ModelConfig`)      |
     | `lx`, `ly`       | `16`, `16`       | columns (band length) and rows; `ly >= 2`            |
     | `boundary`       | `"periodic"`     | rows `"periodic"` or `"open"`                        |
     | `rho_init`       | `0.0`            | initial densities `U[rho_init, 1]`                   |
     | `refresh`        | `(0.0, 1.0)`     | the fixed range of `action_mode="paper"`             |
     | `dtype`          | `"float64"`      | the field's precision (`core.ModelConfig.dtype`)     |
+    | `search`, ...    | core's defaults  | any other `core.ModelConfig` field                   |
+    | `config`         | `None`           | a whole `core.ModelConfig` instead of its fields     |
     | `task`           | `"stress_limit"` | `"stress_limit"` or `"shear_work"`                   |
     | `stress_limit`   | `0.5`            | the stress limit of `stress_limit`, in [0, 1]        |
     | `stress_penalty` | `10.0`           | reward per unit of stress over the limit, >= 0       |
@@ -147,7 +155,7 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
     | `band_channel`   | `True`           | add the band as observation channel 1                |
     | `action_mode`    | `"center_width"` | `"center_width"`, `"endpoints"` or `"paper"`         |
     | `render_mode`    | `None`           | `"rgb_array"` or `"human"` (matplotlib)              |
-    | `render_scale`   | `8`              | pixels per lattice cell in `rgb_array` frames         |
+    | `render_scale`   | `8`              | pixels per lattice cell in `rgb_array` frames        |
     | `max_episode_steps` | `256`         | `gym.make`'s time limit                              |
 
     Bad values raise ``ValueError`` naming the keyword. ``info`` (from ``reset`` and ``step``)

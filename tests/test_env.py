@@ -105,6 +105,7 @@ def test_config_keyword_takes_a_model_config():
         ({"ly": 1}, "ly"),
         ({"ly": 2.5}, "ly"),
         ({"lattice": "hex"}, "lattice"),
+        ({"lattice": "hierarchical", "generation": 2}, "lattice"),
         ({"boundary": "wrap"}, "boundary"),
         ({"rho_init": 1.5}, "rho_init"),
         ({"refresh": (0.8, 0.2)}, "refresh"),
@@ -281,6 +282,13 @@ def test_bad_actions_raise_value_errors(action, match):
     env.reset(seed=0)
     with pytest.raises(ValueError, match=match):
         env.step(action)
+
+
+def test_refresh_from_action_rejects_non_finite_actions_and_unknown_modes():
+    with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\]"):
+        refresh_from_action([[0.0, 0.0], [np.nan, 0.0]], "endpoints")
+    with pytest.raises(ValueError, match="action_mode"):
+        refresh_from_action([0.0, 0.0], "paper")
 
 
 def test_step_before_reset_and_unknown_reset_options_raise():
