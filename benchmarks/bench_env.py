@@ -4,12 +4,13 @@
 
 Rows (16 x 16 site lattice, periodic, default task, band channel on):
   - single env: ``gym.make("ShearBand-v0")`` (with Gymnasium's wrappers) and ``.unwrapped``;
-  - native vector env ``gym.make_vec("ShearBand-v0", num_envs=N)`` at N = 16 and 256;
+  - native vector env ``gym.make_vec("ShearBand-v0", num_envs=N)`` at N = 16 and 256 (and
+    N = 256 on one thread, ``parallel=False``);
   - ``SyncVectorEnv`` over single envs (``vectorization_mode="sync"``) at N = 16 and 256;
   - the SB3 adapter ``make_sb3_vec_env`` at N = 256 (step_async + step_wait);
   - the bare kernel: ``BatchState.advance(1, u, ab, parallel=True)`` on N lattices with
     pre-drawn uniforms and the refresh ranges of the vector-env rows' actions (what one vector
-    step cannot avoid), and with 64 steps per call;
+    step cannot avoid), with 64 steps per call, and on one thread;
   - Gymnasium's CartPole: single env and its native vector env at N = 16 and 256, for scale.
 Actions are drawn once, before timing. The rows are timed in turn, several rounds over, and each
 keeps its best round (the least disturbed by other processes; the median is in the JSON); an
@@ -115,7 +116,7 @@ def sb3_env(n):
     return step, n
 
 
-def bare_kernel(n, nsteps):
+def bare_kernel(n, nsteps, parallel=True):
     """``BatchState.advance`` alone, with the refresh ranges of the vector-env rows' actions."""
     env = shear_env.ShearBandVectorEnv(n)
     env.action_space.seed(0)
@@ -132,7 +133,7 @@ def bare_kernel(n, nsteps):
 
     def step():
         k[0] = (k[0] + 1) & 7
-        state.advance(nsteps, u, abs_[k[0]], parallel=True)
+        state.advance(nsteps, u, abs_[k[0]], parallel=parallel)
 
     return step, n * nsteps
 
@@ -149,6 +150,9 @@ def main(argv=None) -> dict:
         "single env, unwrapped": single_env(lambda: gym.make(ENV_ID).unwrapped),
         "native vector env, N=16": vector_env(gym.make_vec(ENV_ID, 16), 16),
         "native vector env, N=256": vector_env(gym.make_vec(ENV_ID, 256), 256),
+        "native vector env, N=256, parallel=False": vector_env(
+            gym.make_vec(ENV_ID, 256, parallel=False), 256
+        ),
         "SyncVectorEnv of single envs, N=16": vector_env(
             gym.make_vec(ENV_ID, 16, vectorization_mode="sync"), 16
         ),
@@ -159,6 +163,7 @@ def main(argv=None) -> dict:
         "bare kernel BatchState.advance, N=16": bare_kernel(16, 1),
         "bare kernel BatchState.advance, N=256": bare_kernel(256, 1),
         "bare kernel, N=256, 64 steps per call": bare_kernel(256, 64),
+        "bare kernel, N=256, parallel=False": bare_kernel(256, 1, parallel=False),
     }
     cartpole = {
         "CartPole single env, gym.make": single_env(lambda: gym.make("CartPole-v1")),
@@ -181,7 +186,7 @@ def main(argv=None) -> dict:
         elif name.startswith("CartPole"):
             print("Gymnasium CartPole-v1, for scale")
         us = 1e6 / result["best"]
-        print(f"  {name:<42} {result['best']:>12,.0f} env-steps/s   {us:8.3f} us/env-step")
+        print(f"  {name:<44} {result['best']:>12,.0f} env-steps/s   {us:8.3f} us/env-step")
     print(f"load average before/after: {load_before[0]:.2f} / {load_after[0]:.2f}")
 
     native, bare = (

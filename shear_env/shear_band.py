@@ -302,6 +302,10 @@ class ShearBandVectorEnv(VectorEnv):
             and info are in ``info["final_obs"]``, ``info["final_info"]``) or ``DISABLED`` (reset
             with ``reset(options={"reset_mask": mask})``).
         render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
+        parallel: spread the lattices over all cores (numba threads). On a machine whose cores
+            are busy with other processes a parallel step waits for its slowest thread, which
+            can take a scheduler time slice (milliseconds); ``parallel=False`` then steps on
+            the calling thread alone, identically.
         render_scale, **kwargs: as for ``ShearBandEnv``.
     """
 
@@ -318,8 +322,11 @@ class ShearBandVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
         render_scale: int = 8,
+        parallel: bool = True,
         **kwargs: Any,
     ) -> None:
+        if not isinstance(parallel, bool | np.bool_):
+            raise ValueError(f"parallel must be True or False, got {parallel!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if max_episode_steps is not None and (
@@ -352,7 +359,7 @@ class ShearBandVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.noop_action = p.noop_action
 
-        self._engine = _Engine(p, self.num_envs, parallel=True)
+        self._engine = _Engine(p, self.num_envs, parallel=bool(parallel))
         self._streams = _UniformStreams(self.num_envs, p.lx)
         self._autoreset = np.zeros(self.num_envs, np.bool_)
         self._started = False

@@ -85,9 +85,12 @@ def test_disabled_autoreset_with_reset_mask_equals_single_envs():
             )
 
 
-def test_noop_sub_env_i_reproduces_core_model_seeded_seed_plus_i():
+@pytest.mark.parametrize("parallel", [True, False])
+def test_noop_sub_env_i_reproduces_core_model_seeded_seed_plus_i(parallel):
     n = 6
-    env = gym.make_vec(ENV_ID, num_envs=n, max_episode_steps=None, lattice="tilted")
+    env = gym.make_vec(
+        ENV_ID, num_envs=n, max_episode_steps=None, lattice="tilted", parallel=parallel
+    )
     env.reset(seed=100)
     models = [ShearModel(env.config, seed=100 + i) for i in range(n)]
     noop = np.tile(env.noop_action, (n, 1))
@@ -161,6 +164,7 @@ def test_bad_vector_actions_raise_value_errors(actions, match):
         ({"ly": 1}, "ly"),
         ({"task": "x"}, "task"),
         ({"colour": "red"}, "colour"),
+        ({"parallel": "yes"}, "parallel"),
     ],
 )
 def test_bad_vector_keyword_arguments_raise_value_errors_naming_them(kwargs, name):
