@@ -1,0 +1,150 @@
+"""``shearband reproduce``: targets, presets, saved results, redraws, and the ell fit."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import core
+from core import reproduce as R
+from core.cli import main
+
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+def test_time_grid_is_common_to_every_length():
+    a, b = R.time_grid(1000), R.time_grid(64000)
+    assert a[0] == 0 and a[-1] == 1000 and b[-1] == 64000
+    assert set(a[:-1]) <= set(b)  # the same points, whatever the run's length
+    assert all(x < y for x, y in zip(b, b[1:], strict=False))
+    assert R.time_grid(0) == (0,)
+
+
+def test_targets_follow_the_papers_numbering():
+    numbers = [t.number for t in R.TARGETS if t.number is not None]
+    assert numbers == list(range(3, 16))
+    assert R.resolve(["all"]) == list(R.TARGETS)
+    assert [t.name for t in R.resolve(["pdt", "fig3"])] == ["fig3", "fig13"]
+    with pytest.raises(ValueError, match="unknown figure"):
+        R.resolve(["fig99"])
+
+
+def test_presets_build_valid_plans_and_quick_stays_quick():
+    for preset in R.PRESETS:
+        ctx = R.Context(preset, R.Path("."))
+        specs = R.plan(list(R.TARGETS), ctx)
+        assert len({s.key for s in specs}) == len(specs)
+        for s in specs:
+            assert isinstance(s.config, core.ModelConfig) and s.steps >= 0 and s.samples >= 1
+    quick = sum(s.cost for s in R.plan(list(R.TARGETS), R.Context("quick", R.Path("."))))
+    paper = sum(s.cost for s in R.plan(list(R.TARGETS), R.Context("paper", R.Path("."))))
+    assert quick < 7e11  # about 6 minutes of two cores at ~1.5e9 element-steps/s
+    assert paper > 100 * quick
+    # the paper's own sizes
+    pp = R.PARAMS["paper"]
+    assert pp["maps"]["L"] == 256 and pp["sizes"]["L"] == (32, 64, 128, 256, 512)
+    assert pp["pdt"]["cases"][0][:2] == (64, 10_000) and pp["rough"]["L"] == (64, 128, 256, 512)
+
+
+def test_tiny_figures_write_results_pngs_and_sane_numbers(tmp_path):
+    m = R.reproduce(["fig6", "fig13"], "tiny", tmp_path, progress=False, log=lambda s: None)
+    for name in ("repro_fig6_hamming.png", "repro_fig13_pdt.png"):
+        assert (tmp_path / name).read_bytes()[:8] == PNG
+    keys = m["targets"]["fig6"]["runs"] + m["targets"]["fig13"]["runs"]
+    for key in keys:
+        r = core.load_result(tmp_path / "data" / key)
+        spec = json.loads((tmp_path / "data" / key / "spec.json").read_text())
+        assert r.meta["version"] == core.__version__ and r.meta["command"].startswith("shearband")
+        assert r.seed == spec["spec"]["seed"] and r.config.to_dict() == spec["spec"]["config"]
+    h = m["targets"]["fig6"]["metrics"]["mean_d_over_Lx"]
+    for v in h.values():
+        vals = [x for x in v if x is not None]
+        assert vals and all(0 <= x <= 1 for x in vals)
+        assert v[0] is None or v[0] > 0.5  # t/L = 0.1: consecutive bands barely overlap
+    pdt = m["targets"]["fig13"]["metrics"]
+    for case in [*pdt["t_in_units_of_L"].values(), *pdt["t_in_steps"].values()]:
+        assert case["events_d_ge_1"] > 0 and 0 <= case["P0"] <= 1
+    saved = json.loads((tmp_path / "metrics.json").read_text())
+    assert set(saved["targets"]) == {"fig6", "fig13"}
+
+
+def test_no_run_redraws_from_saved_results_only(tmp_path):
+    R.reproduce(["fig4"], "tiny", tmp_path, progress=False, log=lambda s: None)
+    png = tmp_path / "repro_fig4_avrho.png"
+    spec = next((tmp_path / "data").iterdir()) / "spec.json"
+    stamp = spec.stat().st_mtime_ns
+    png.unlink()
+    assert main(["reproduce", "avrho", "--preset", "tiny", "--out", str(tmp_path), "--no-run"]) == 0
+    assert png.read_bytes()[:8] == PNG and spec.stat().st_mtime_ns == stamp
+    with pytest.raises(SystemExit, match="no saved result"):
+        main(["reproduce", "fig5", "--preset", "tiny", "--out", str(tmp_path / "x"), "--no-run"])
+
+
+def test_cli_records_the_command_and_rejects_bad_figures(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["reproduce", "fig7", "--preset", "tiny", "--out", str(out), "--seed", "3", "--quiet"]
+    assert main(argv) == 0
+    key = json.loads((out / "metrics.json").read_text())["targets"]["fig7"]["runs"][0]
+    r = core.load_result(out / "data" / key)
+    assert r.meta["command"] == "shearband " + " ".join(argv)
+    m = json.loads((out / "metrics.json").read_text())["targets"]["fig7"]["metrics"]
+    assert m["sum_n_a_equals_t"] is True  # sigma_cum(L_y - 1) = t
+    with pytest.raises(SystemExit, match="unknown figure"):
+        main(["reproduce", "fig2", "--preset", "tiny", "--out", str(out)])
+
+
+def _synthetic_wide(ell: float, theta: float, lys=(5, 10, 20, 40, 80, 160), smax=1e4):
+    """Curves that obey the crude localisation model exactly (t/L_y scaling below ell)."""
+
+    def G(s):
+        return 0.5 / np.sqrt(1.0 + s)
+
+    out = []
+    c = G(theta)
+    for ly in lys:
+        t = np.asarray(R.time_grid(int(smax * ly), 10), float)
+        g = G(t / ly)
+        if ly > ell:
+            late = c * (1 - ell / ly) + ell / ly * G(np.maximum(t - theta * (ly - ell), 1) / ell)
+            g = np.where(t < theta * ly, g, late)
+        cfg = core.ModelConfig(lattice="site", lx=5, ly=ly)
+        data = {"avrho": (1.0 - g)[None, :]}
+        out.append(core.EnsembleResult(cfg, int(t[-1]), 1, 0, t.astype(np.int64), data, {}))
+    return out
+
+
+@pytest.mark.parametrize(("ell", "theta"), [(20.0, 30.0), (40.0, 10.0)])
+def test_wide_fit_recovers_the_localisation_length_of_synthetic_data(ell, theta):
+    fit = R.WideFit(_synthetic_wide(ell=ell, theta=theta)).fit()
+    assert fit["ell"] == pytest.approx(ell, rel=0.15)
+    assert fit["theta"] == pytest.approx(theta, rel=0.3)
+    assert fit["rms_log_error"] < 0.05 and not fit["at_upper_edge"]
+    # nested model: any ell above the true one fits too; the estimate is the smallest that does
+    assert fit["ell_best"] >= fit["ell"]
+    assert math.isfinite(fit["rho0"]) and 0 < fit["rho0"] < 1
+
+
+def test_numerical_helpers():
+    x = np.logspace(0, 3, 30)
+    assert R.loglog_slope(x, 5 * x**-3.0, 1, 1e3)[0] == pytest.approx(-3.0)
+    assert R.interp_loglog(x, x**2, [10.0])[0] == pytest.approx(100.0)
+    assert math.isnan(R.interp_loglog(x, x, [1e4])[0])
+    assert R.spread([1.0, 2.0, None, float("nan")]) == 2.0
+
+
+@pytest.mark.slow
+def test_quick_preset_makes_every_figure(tmp_path):
+    m = R.reproduce(["all"], "quick", tmp_path, progress=False, log=lambda s: None)
+    assert set(m["targets"]) == {t.name for t in R.TARGETS}
+    for e in m["targets"].values():
+        for p in e["png"]:
+            assert (tmp_path / p).read_bytes()[:8] == PNG
+    fig14 = m["targets"]["fig14"]["metrics"]
+    assert 0.15 < fig14["e_star_extrapolated_L_to_inf"] < 0.3
+    pdt = m["targets"]["fig13"]["metrics"]["t_in_units_of_L"]
+    assert all(-4.5 < c["slope_d_2_to_L/4"] < -2 for c in pdt.values())
+    fig5 = m["targets"]["fig5"]["metrics"]["spread_over_L"]
+    assert fig5["1"] < 1.2 and fig5["10"] < 1.5  # t/L collapses 0.5 - rho_SB
