@@ -230,6 +230,73 @@ def _load_cached(ctx: Context, spec: RunSpec) -> EnsembleResult | None:
         return None
 
 
+def _store(ctx: Context, spec: RunSpec, res: EnsembleResult, elapsed: float | None) -> None:
+    """Keep a fresh result under ``OUT/data/<key>`` with the spec that made it."""
+    if elapsed is not None:
+        res.meta["elapsed_s"] = round(elapsed, 3)
+    res.meta["preset"] = ctx.preset
+    res.meta["run_key"] = spec.key
+    d = ctx.data_dir(spec.key)
+    res.save(d / "result.npz")
+    (d / "spec.json").write_text(
+        json.dumps(
+            {
+                "spec": spec.to_dict(ctx.seed),
+                "preset": ctx.preset,
+                "version": __version__,
+                "command": ctx.command,
+                "elapsed_s": None if elapsed is None else round(elapsed, 3),
+            },
+            indent=2,
+        )
+        + "\n"
+    )
+
+
+def run_as_sweep(ctx: Context, specs: list[RunSpec], client=None) -> int:
+    """Run every spec without a saved result as one durable sweep (``core.sweep``): chunks of
+    samples are tasks (on ``client``'s Dask workers, or here), each finished chunk is kept under
+    ``OUT/sweep/chunks`` so an interrupted reproduction resumes where it stopped. Returns the
+    number of specs run."""
+    from .ensemble import plan_ensemble
+    from .sweep import Sweep, SweepPoint, run_sweep
+
+    todo = [s for s in specs if ctx.force or _load_cached(ctx, s) is None]
+    if not todo or not ctx.run:
+        return 0
+    points = [
+        SweepPoint(
+            s.key,
+            plan_ensemble(
+                s.config,
+                s.steps,
+                s.samples,
+                s.seed(ctx.seed),
+                s.observables,
+                None if s.times is None else np.asarray(s.times, np.int64),
+                snapshot_times=s.snapshot_times,
+                snapshot_samples=s.snapshot_samples,
+                hamming_windows=s.hamming_windows,
+            ),
+        )
+        for s in todo
+    ]
+    ctx.log(f"  sweep of {len(points)} run(s) -> {ctx.out / 'sweep'}")
+    t0 = time.perf_counter()
+    run_sweep(
+        Sweep(points),
+        ctx.out / "sweep",
+        client=client,
+        threads=ctx.threads,
+        progress=ctx.progress,
+        command=ctx.command,
+    )
+    for s in todo:
+        _store(ctx, s, load_result(ctx.out / "sweep" / f"{s.key}.npz"), None)
+    ctx.log(f"  sweep done in {time.perf_counter() - t0:.1f} s")
+    return len(todo)
+
+
 def obtain(ctx: Context, spec: RunSpec) -> EnsembleResult:
     """The result of ``spec``: from memory, from ``OUT/data/<key>`` or freshly run."""
     if spec.key in ctx.results:
@@ -261,25 +328,7 @@ def obtain(ctx: Context, spec: RunSpec) -> EnsembleResult:
             progress=ctx.progress,
             command=ctx.command,
         )
-        elapsed = time.perf_counter() - t0
-        res.meta["elapsed_s"] = round(elapsed, 3)
-        res.meta["preset"] = ctx.preset
-        res.meta["run_key"] = spec.key
-        d = ctx.data_dir(spec.key)
-        res.save(d / "result.npz")
-        (d / "spec.json").write_text(
-            json.dumps(
-                {
-                    "spec": spec.to_dict(ctx.seed),
-                    "preset": ctx.preset,
-                    "version": __version__,
-                    "command": ctx.command,
-                    "elapsed_s": round(elapsed, 3),
-                },
-                indent=2,
-            )
-            + "\n"
-        )
+        _store(ctx, spec, res, time.perf_counter() - t0)
     ctx.results[spec.key] = res
     return res
 
@@ -1813,9 +1862,15 @@ def reproduce(
     progress: bool = True,
     command: str | None = None,
     log: Callable[[str], None] = print,
+    client=None,
+    durable: bool | None = None,
 ) -> dict[str, Any]:
     """Run (or, ``run=False``, only redraw) the targets; returns the metrics written to
-    ``OUT/metrics.json``."""
+    ``OUT/metrics.json``.
+
+    ``durable`` (default: on for the ``paper`` preset or with a ``client``) runs all missing
+    ensembles first as one durable ``core.sweep`` (on ``client``'s Dask workers if given).
+    """
     if preset not in PRESETS:
         raise ValueError(f"preset must be one of {', '.join(PRESETS)}, got {preset!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
@@ -1832,6 +1887,10 @@ def reproduce(
         f"~{sum(s.cost for s in specs):.3g} element-steps -> {out}"
     )
     t_start = time.perf_counter()
+    if durable is None:
+        durable = preset == "paper" or client is not None
+    if durable:
+        run_as_sweep(ctx, specs, client)
     mpath = out / "metrics.json"
     try:
         allm = json.loads(mpath.read_text())
@@ -1862,7 +1921,7 @@ def reproduce(
     allm["last_call_seconds"] = round(time.perf_counter() - t_start, 1)
     allm["run_seconds_total"] = round(
         sum(
-            json.loads((ctx.data_dir(s.key) / "spec.json").read_text()).get("elapsed_s", 0.0)
+            json.loads((ctx.data_dir(s.key) / "spec.json").read_text()).get("elapsed_s") or 0.0
             for s in plan(list(TARGETS), ctx)
             if (ctx.data_dir(s.key) / "spec.json").exists()
         ),
@@ -1936,6 +1995,20 @@ def add_parser(sub) -> argparse.ArgumentParser:
     p.add_argument("--force", action="store_true", help="rerun even if a saved result matches")
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument("--list", action="store_true", help="list the figures and runs, run nothing")
+    g = p.add_mutually_exclusive_group()
+    g.add_argument(
+        "--cluster",
+        choices=["local"],
+        default=None,
+        help="run the ensembles as a durable sweep on a Dask LocalCluster",
+    )
+    g.add_argument(
+        "--scheduler",
+        default=None,
+        metavar="tcp://HOST:PORT",
+        help="run them as a durable sweep on a running Dask scheduler",
+    )
+    p.add_argument("--workers", type=int, default=2, help="LocalCluster worker processes")
     p.set_defaults(func=_run)
     return p
 
@@ -1953,18 +2026,22 @@ def _run(args: argparse.Namespace) -> int:
                     c = s.config
                     print(f"    {s.key}: {c.lattice} {c.ly}x{c.lx}, {s.samples} x {s.steps}")
             return 0
-        reproduce(
-            args.figures,
-            args.preset,
-            args.out,
-            seed=args.seed,
-            threads=args.threads,
-            run=not args.no_run,
-            force=args.force,
-            progress=not args.quiet,
-            command=command,
-            log=lambda s: print(s, flush=True),
-        )
+        from .sweep import open_client
+
+        with open_client(args.cluster, args.scheduler, args.workers) as client:
+            reproduce(
+                args.figures,
+                args.preset,
+                args.out,
+                seed=args.seed,
+                threads=args.threads,
+                run=not args.no_run,
+                force=args.force,
+                progress=not args.quiet,
+                command=command,
+                log=lambda s: print(s, flush=True),
+                client=client,
+            )
     except ValueError as e:
         raise SystemExit(f"shearband reproduce: {e}") from None
     return 0

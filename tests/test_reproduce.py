@@ -148,3 +148,24 @@ def test_quick_preset_makes_every_figure(tmp_path):
     assert all(-4.5 < c["slope_d_2_to_L/4"] < -2 for c in pdt.values())
     fig5 = m["targets"]["fig5"]["metrics"]["spread_over_L"]
     assert fig5["1"] < 1.2 and fig5["10"] < 1.5  # t/L collapses 0.5 - rho_SB
+
+
+def test_durable_sweep_path_equals_the_direct_runs_and_resumes(tmp_path):
+    """The paper preset's path (one durable sweep, here on a loopback LocalCluster) gives the
+    same ensembles as running each spec directly; a rerun computes nothing."""
+    pytest.importorskip("dask.distributed")
+    from core.sweep import open_client
+
+    direct = tmp_path / "direct"
+    R.reproduce(["fig6"], "tiny", direct, progress=False, log=lambda s: None)
+    swept = tmp_path / "swept"
+    with open_client("local", workers=2) as client:
+        R.reproduce(["fig6"], "tiny", swept, progress=False, log=lambda s: None, client=client)
+    keys = json.loads((direct / "metrics.json").read_text())["targets"]["fig6"]["runs"]
+    for key in keys:
+        a, b = core.load_result(direct / "data" / key), core.load_result(swept / "data" / key)
+        for name in a.data:
+            np.testing.assert_array_equal(a.raw(name), b.raw(name))
+    assert list((swept / "sweep" / "chunks").glob("*/*.npz"))
+    ctx = R.Context("tiny", swept)
+    assert R.run_as_sweep(ctx, R.plan(R.resolve(["fig6"]), ctx)) == 0  # all saved: no work
