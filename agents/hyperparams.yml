@@ -1,0 +1,35 @@
+# PPO hyperparameters for agents/train.py, the RL Zoo's layout: env id -> `default` -> one entry
+# per lattice size `{Ly}x{Lx}` that overrides it (nested mappings merge). Override any entry on
+# the command line: `--hp n_steps=128 policy_kwargs.net_arch.pi=[32]`.
+ShearBand-v0:
+  default:
+    n_timesteps: 1000000        # env steps over all lattices
+    n_envs: 16                  # lattices stepped together by the native batched env
+    max_episode_steps: 256      # the registered time limit
+    env_kwargs: {}              # ShearBand-v0 keywords (task, stress_limit, ...); ly, lx from the size
+    policy: MlpPolicy           # ActorCriticPolicy; the features come from the extractor below
+    n_steps: 256                # steps per lattice per rollout: one episode
+    batch_size: 1024
+    n_epochs: 4
+    learning_rate: 3.0e-4
+    gamma: 0.99
+    gae_lambda: 0.95
+    clip_range: 0.2
+    ent_coef: 0.0
+    vf_coef: 0.5
+    max_grad_norm: 0.5
+    policy_kwargs:
+      features_extractor: lattice_cnn   # agents.features.LatticeCNN
+      features_extractor_kwargs:
+        features_dim: 128
+        channels: [8, 16]
+        strides: [1, 1]
+        summary: true                   # append stress, bulk density and look-aheads
+      net_arch: {pi: [64], vf: [64]}
+      activation_fn: tanh
+      log_std_init: -1.0                # start with a std of 0.37 in action units, not 1
+  16x16: {}
+  32x32:
+    policy_kwargs:
+      features_extractor_kwargs:
+        strides: [2, 1]                 # halve the map first: the cost of a 16 x 16 lattice

@@ -1,0 +1,161 @@
+"""The figures of ``docs/rl.md``: learning curves, the agent's refresh ranges, density maps.
+
+    python -m agents.plots agents/models/ppo_16x16.zip agents/models/ppo_32x32.zip \\
+        --out docs/figures
+
+For each model ``M.zip`` it reads ``M.json`` (the training config with the validation learning
+curve) and ``M.eval.json`` (``agents.evaluate``'s result on the held-out seeds: the best
+constant range), replays the first held-out seed with PPO, the no-op and the schedule, and
+writes ``rl_learning_curves.png``, ``rl_actions_{Ly}x{Lx}.png`` and ``rl_density_{Ly}x{Lx}.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+import torch
+
+from agents.baselines import noop, rollout, schedule
+from agents.evaluate import load_ppo
+from core.plotting import _plt, density_map
+from shear_env.policies import ConstantRange
+
+COLORS = {"ppo": "C0", "noop": "C3", "best_constant": "C2", "schedule": "C1", "random": "C7"}
+
+
+def _size(cfg: dict[str, Any]) -> str:
+    return f"{cfg['env_kwargs']['ly']}x{cfg['env_kwargs']['lx']}"
+
+
+def _sidecars(model: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    cfg = json.loads(model.with_suffix(".json").read_text())
+    ev = json.loads(Path(str(model.with_suffix("")) + ".eval.json").read_text())
+    return cfg, ev
+
+
+def learning_curves(models: list[Path], out: Path) -> Path:
+    """Validation return vs env steps, with the baselines on the same validation seeds."""
+    plt = _plt()
+    fig, axes = plt.subplots(1, len(models), figsize=(5.2 * len(models), 3.8), squeeze=False)
+    for ax, m in zip(axes[0], models, strict=True):
+        cfg, ev = _sidecars(m)
+        c = cfg["learning_curve"]
+        t, mu, se = (np.asarray(c[k]) for k in ("timesteps", "mean_return", "sem"))
+        ax.plot(t, mu, color=COLORS["ppo"], label="PPO (deterministic)")
+        ax.fill_between(t, mu - se, mu + se, color=COLORS["ppo"], alpha=0.25, lw=0)
+        lo, hi = cfg["validation_seeds"]
+        seeds = range(lo, hi + 1)
+        bc = ev["best_constant_search"]
+        mode = cfg["env_kwargs"].get("action_mode", "center_width")
+        base = {
+            "best_constant": ConstantRange(bc["a"], bc["b"], mode),
+            "schedule": schedule(cfg["env_kwargs"])[0],
+            "noop": noop(cfg["env_kwargs"]),
+        }
+        res = rollout(base, seeds, cfg["env_kwargs"], cfg["max_episode_steps"])
+        labels = {
+            "best_constant": f"best constant [{bc['a']:g}, {bc['b']:g}]",
+            "schedule": "schedule (StressGuard)",
+            "noop": "no-op [0, 1]",
+        }
+        for name, ro in res.items():
+            ax.axhline(ro.returns.mean(), color=COLORS[name], ls="--", lw=1, label=labels[name])
+        means = [ro.returns.mean() for ro in res.values()]
+        ax.set_ylim(min(*means, mu.min()) - 1, max(*means, mu.max()) + 1)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(f"mean return, validation seeds {lo}:{hi + 1}")
+        ax.set_title(f"{_size(cfg)} lattice, task {cfg['env_kwargs'].get('task', 'stress_limit')}")
+        ax.legend(fontsize=7, loc="lower right")
+    fig.tight_layout()
+    path = out / "rl_learning_curves.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return path
+
+
+def behaviour(model: Path, out: Path, seed: int | None = None) -> list[Path]:
+    """PPO's refresh range, stress and bulk density over one held-out episode, and its density
+    maps against the no-op's (same seed, same times)."""
+    plt = _plt()
+    cfg, ev = _sidecars(model)
+    ek, steps = cfg["env_kwargs"], cfg["max_episode_steps"]
+    seed = ev["seeds"][0] if seed is None else seed
+    times = [0, steps // 8, steps // 4, steps // 2, steps]
+    pol = {"ppo": load_ppo(model), "noop": noop(ek), "schedule": schedule(ek)[0]}
+    res = rollout(pol, [seed], ek, steps, trajectories=True, snapshot_times=times)
+    size = _size(cfg)
+    limit = float(ek.get("stress_limit", 0.5))
+
+    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
+    t = np.arange(1, steps + 1)
+    for name, ls in (("ppo", "-"), ("schedule", ":")):
+        r = res[name].refresh[:, 0]
+        lab = "PPO" if name == "ppo" else "schedule"
+        axes[0].fill_between(
+            t, r[:, 0], r[:, 1], step="pre", alpha=0.3 if name == "ppo" else 0.0, color=COLORS[name]
+        )
+        axes[0].step(t, r[:, 0], ls=ls, color=COLORS[name], lw=1, label=f"{lab}: a")
+        axes[0].step(t, r[:, 1], ls=ls, color=COLORS[name], lw=1.6, label=f"{lab}: b")
+    axes[0].set_ylabel("refresh range [a, b]")
+    axes[0].set_ylim(-0.03, 1.03)
+    axes[0].legend(fontsize=7, ncol=2)
+    tt = np.arange(0, steps + 1)
+    for name in ("ppo", "noop", "schedule"):
+        axes[1].plot(tt, res[name].band_density[:, 0], color=COLORS[name], lw=1, label=name)
+        axes[2].plot(tt, res[name].avrho[:, 0], color=COLORS[name], lw=1, label=name)
+    axes[1].axhline(limit, color="k", lw=0.8, ls="--", label="stress limit")
+    axes[1].set_ylabel("band density (stress)")
+    axes[1].legend(fontsize=7, ncol=4)
+    axes[2].set_ylabel("avrho (bulk density)")
+    axes[2].set_xlabel("t (steps)")
+    axes[2].legend(fontsize=7)
+    axes[0].set_title(
+        f"{size}, held-out seed {seed}: returns PPO {res['ppo'].returns[0]:.2f}, "
+        f"schedule {res['schedule'].returns[0]:.2f}, no-op {res['noop'].returns[0]:.2f}",
+        fontsize=9,
+    )
+    fig.tight_layout()
+    p1 = out / f"rl_actions_{size}.png"
+    fig.savefig(p1, dpi=120)
+    plt.close(fig)
+
+    periodic = ek.get("boundary", "periodic") == "periodic"
+    fig, axes = plt.subplots(2, len(times), figsize=(2.6 * len(times), 5.6))
+    for row, name in enumerate(("ppo", "noop")):
+        for col, tm in enumerate(times):
+            ax = axes[row, col]
+            im = density_map(
+                ax, res[name].fields[tm][0], res[name].bands[tm][0], periodic=periodic, vmin=0.0
+            )
+            ax.set_title(f"{'PPO' if name == 'ppo' else 'no-op'}, t = {tm}", fontsize=9)
+            ax.set_xlabel("")
+            ax.set_ylabel("")
+    fig.colorbar(im, ax=axes, shrink=0.8, label="density")
+    p2 = out / f"rl_density_{size}.png"
+    fig.savefig(p2, dpi=110)
+    plt.close(fig)
+    return [p1, p2]
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("models", nargs="+", type=Path, help="model zips with .json and .eval.json")
+    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
+    args = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    numba.set_num_threads(1)
+    args.out.mkdir(parents=True, exist_ok=True)
+    paths = [learning_curves(args.models, args.out)]
+    for m in args.models:
+        paths += behaviour(m, args.out)
+    for p in paths:
+        print(p)
+
+
+if __name__ == "__main__":
+    main()
