@@ -190,6 +190,23 @@ class BatchState:
         ``u``: uniforms in [0, 1), shape ``(n, >= nsteps, Lx)``; ``ab``: refresh ranges from
         ``ranges()``, shape ``(n, 1, 2)`` (one per sample) or ``(n, nsteps, 2)`` (per step).
         """
+        if rec is None and not (parallel and self.n > 1):
+            K.advance_unrecorded(
+                nsteps,
+                self.fields,
+                self.bands,
+                self.prevs,
+                self.costs,
+                self.totals,
+                self.ts,
+                self.hams,
+                u,
+                ab,
+                self.params,
+                self.bp,
+                self.acc,
+            )
+            return
         kernel = K.advance_parallel if parallel and self.n > 1 else K.advance_serial
         rec = self._none if rec is None else rec
         params = self.params

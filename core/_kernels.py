@@ -585,3 +585,46 @@ def advance_serial(
             win_ptr,
             hist,
         )
+
+
+@njit(cache=True)
+def advance_unrecorded(
+    nsteps, fields, bands, prevs, costs, totals, ts, hams, u, ab, params, bp, acc
+):
+    """``advance_serial`` without observables: half the arguments to unbox per call, which is
+    most of the Python-side cost of one small step (``ShearModel.step``, single envs)."""
+    e1 = np.zeros((0,), np.int64)
+    e2 = np.zeros((0, 0), np.int64)
+    e3 = np.zeros((0, 0, 0), np.int64)
+    rs = np.zeros((0, 0, N_REC_SCALARS))
+    sf = np.zeros((0, 0, 0, 0))
+    ptr = np.zeros(fields.shape[0], np.int64)
+    for i in range(fields.shape[0]):
+        _advance_one(
+            i,
+            nsteps,
+            fields,
+            bands,
+            prevs,
+            costs,
+            totals,
+            ts,
+            hams,
+            u,
+            ab,
+            params,
+            bp,
+            acc,
+            e2,
+            e1,
+            ptr,
+            rs,
+            e3,
+            e1,
+            ptr,
+            sf,
+            e3,
+            e1,
+            ptr,
+            e3,
+        )

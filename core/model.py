@@ -150,7 +150,15 @@ class ShearModel:
     def step(self, refresh: tuple[float, float] | None = None) -> StepRecord:
         """One time step; ``refresh=(a, b)`` overrides the config's range for this step only."""
         ab = self._ranges(refresh)
-        record = StepRecord(self.t, self.band, self.band_density, self.avrho, self.hamming)
+        s = self._state
+        h = s.hams[0]
+        record = StepRecord(
+            int(s.ts[0]),
+            s.bands[0].copy(),
+            s.band_density(0),
+            s.avrho(0),
+            h / self.config.lx if h >= 0 else float("nan"),
+        )
         u = self.rng.random((1, 1, self.config.lx))
         self._state.advance(1, u, ab, parallel=False)
         return record
