@@ -4,8 +4,8 @@
 
 Rows (16 x 16 site lattice, periodic, default task, band channel on):
   - single env: ``gym.make("ShearBand-v0")`` (with Gymnasium's wrappers) and ``.unwrapped``;
-  - native vector env ``gym.make_vec("ShearBand-v0", num_envs=N)`` at N = 16 and 256 (and
-    N = 256 on one thread, ``parallel=False``);
+  - native vector env ``gym.make_vec("ShearBand-v0", num_envs=N)`` at N = 16 and 256 (its
+    default ``parallel="auto"``), and at N = 256 with ``parallel=True`` and ``False``;
   - ``SyncVectorEnv`` over single envs (``vectorization_mode="sync"``) at N = 16 and 256;
   - the SB3 adapter ``make_sb3_vec_env`` at N = 256 (step_async + step_wait);
   - the bare kernel: ``BatchState.advance(1, u, ab, parallel=True)`` on N lattices with
@@ -150,6 +150,9 @@ def main(argv=None) -> dict:
         "single env, unwrapped": single_env(lambda: gym.make(ENV_ID).unwrapped),
         "native vector env, N=16": vector_env(gym.make_vec(ENV_ID, 16), 16),
         "native vector env, N=256": vector_env(gym.make_vec(ENV_ID, 256), 256),
+        "native vector env, N=256, parallel=True": vector_env(
+            gym.make_vec(ENV_ID, 256, parallel=True), 256
+        ),
         "native vector env, N=256, parallel=False": vector_env(
             gym.make_vec(ENV_ID, 256, parallel=False), 256
         ),
@@ -163,7 +166,7 @@ def main(argv=None) -> dict:
         "bare kernel BatchState.advance, N=16": bare_kernel(16, 1),
         "bare kernel BatchState.advance, N=256": bare_kernel(256, 1),
         "bare kernel, N=256, 64 steps per call": bare_kernel(256, 64),
-        "bare kernel, N=256, parallel=False": bare_kernel(256, 1, parallel=False),
+        "bare kernel, N=256, serial": bare_kernel(256, 1, parallel=False),
     }
     cartpole = {
         "CartPole single env, gym.make": single_env(lambda: gym.make("CartPole-v1")),
@@ -189,21 +192,31 @@ def main(argv=None) -> dict:
         print(f"  {name:<44} {result['best']:>12,.0f} env-steps/s   {us:8.3f} us/env-step")
     print(f"load average before/after: {load_before[0]:.2f} / {load_after[0]:.2f}")
 
-    native, bare = (
-        rows["native vector env, N=256"]["best"],
-        rows["bare kernel BatchState.advance, N=256"]["best"],
+    best = {k: v["best"] for k, v in rows.items()}
+    bare_par, bare_ser = (
+        best["bare kernel BatchState.advance, N=256"],
+        best["bare kernel, N=256, serial"],
     )
-    sync = rows["SyncVectorEnv of single envs, N=256"]["best"]
     ratios = {
-        "native256_cost_over_bare256": bare / native,
-        "native256_over_sync256": native / sync,
-        "native16_over_sync16": rows["native vector env, N=16"]["best"]
-        / rows["SyncVectorEnv of single envs, N=16"]["best"],
+        "native256_cost_over_faster_bare256": max(bare_par, bare_ser)
+        / best["native vector env, N=256"],
+        "native256_parallel_cost_over_bare_parallel": bare_par
+        / best["native vector env, N=256, parallel=True"],
+        "native256_serial_cost_over_bare_serial": bare_ser
+        / best["native vector env, N=256, parallel=False"],
+        "native256_over_sync256": best["native vector env, N=256"]
+        / best["SyncVectorEnv of single envs, N=256"],
+        "native16_over_sync16": best["native vector env, N=16"]
+        / best["SyncVectorEnv of single envs, N=16"],
     }
+    r = ratios
     print(
-        f"native N=256: {ratios['native256_cost_over_bare256']:.2f}x the bare kernel's cost per "
-        f"env-step (target <= 2), {ratios['native256_over_sync256']:.1f}x SyncVectorEnv's "
-        f"throughput (target >= 10); N=16: {ratios['native16_over_sync16']:.1f}x Sync"
+        f"native N=256 (auto): {r['native256_cost_over_faster_bare256']:.2f}x the cost per "
+        f"env-step of the faster bare kernel (target <= 2; parallel/parallel "
+        f"{r['native256_parallel_cost_over_bare_parallel']:.2f}x, serial/serial "
+        f"{r['native256_serial_cost_over_bare_serial']:.2f}x); "
+        f"{r['native256_over_sync256']:.1f}x SyncVectorEnv's throughput (target >= 10); "
+        f"N=16: {r['native16_over_sync16']:.1f}x Sync"
     )
     result = {
         "rows": rows,

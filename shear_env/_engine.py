@@ -8,6 +8,8 @@ while every sub-env sees exactly the stream a single env would draw.
 
 from __future__ import annotations
 
+import time
+
 import numpy as np
 
 from core._batch import BatchState
@@ -24,13 +26,69 @@ _PARALLEL_OBSERVE = 64
 BAND_RGB = (230, 40, 40)
 
 
+class _ParallelChooser:
+    """``parallel="auto"``: step on all cores or on one, whichever is faster right now.
+
+    A parallel step waits for its slowest thread; on a machine whose cores are busy (other
+    processes, or torch's threads in the same one) that can cost a scheduler time slice, tens
+    of times a serial step, while on an idle machine the parallel step is the faster. Both give
+    identical numbers, so the choice is free. The current mode's last ``window`` step times are
+    kept; now and then ``probe`` steps run in the other mode, which takes over if its best
+    probe step (the first may pay for waking threads) beats the current median. A losing probe
+    doubles the gap to the next one (``base`` up to ``cap`` steps), so a much slower mode costs
+    next to nothing; when the current median doubles, a probe comes early (at most one per
+    ``base`` steps).
+    """
+
+    def __init__(self, base: int = 256, cap: int = 32768, probe: int = 3, window: int = 16):
+        self.base, self.cap, self.probe, self.window = base, cap, probe, window
+        self.mode = True
+        self.k = 0
+        self.every = base
+        self.next_probe = window  # first compare once the parallel mode has a median
+        self.last_probe = 0
+        self.recent: list[float] = []
+        self.probed: list[float] = []
+        self.ref = np.inf  # the current mode's median when last compared
+
+    def pick(self) -> bool:
+        return self.mode if self.k < self.next_probe else not self.mode
+
+    def record(self, mode: bool, seconds: float) -> None:
+        self.k += 1
+        if mode == self.mode:
+            self.recent = [*self.recent[1 - self.window :], seconds]
+            if len(self.recent) == self.window:
+                typical = float(np.median(self.recent))
+                if self.ref == np.inf:
+                    self.ref = typical
+                elif typical > 2.0 * self.ref:  # conditions changed: compare again soon
+                    soon = max(self.k, self.last_probe + self.base)
+                    self.next_probe = min(self.next_probe, soon)
+            return
+        self.probed.append(seconds)
+        if len(self.probed) < self.probe:
+            return
+        typical = float(np.median(self.recent)) if self.recent else np.inf
+        if min(self.probed[1:] or self.probed) < typical:
+            self.mode, self.recent, self.every, self.ref = mode, [], self.base, np.inf
+        else:
+            self.every, self.ref = min(2 * self.every, self.cap), typical
+        self.probed = []
+        self.last_probe = self.k
+        self.next_probe = self.k + self.every
+
+
 class _Engine:
     """N lattices of one ``EnvParams``, stepped by one kernel call."""
 
-    def __init__(self, params: EnvParams, n: int, parallel: bool) -> None:
+    def __init__(self, params: EnvParams, n: int, parallel: bool | str) -> None:
         self.params = params
         self.n = n
-        self.parallel = parallel
+        auto = isinstance(parallel, str)  # "auto"
+        self.chooser = _ParallelChooser() if auto and n > 1 else None
+        self.parallel = (auto or bool(parallel)) and n > 1  # the mode of the current step
+        self._t0 = 0.0
         self.state = BatchState(params.model, n)
         self.lx, self.ly = params.lx, params.ly
         self.levels = self.state.levels  # quantised dtypes keep grid integers k = rho * levels
@@ -57,6 +115,9 @@ class _Engine:
 
     def advance(self) -> None:
         """One step of every lattice with ``self.u`` and the stored ranges."""
+        if self.chooser is not None:
+            self.parallel = self.chooser.pick()
+            self._t0 = time.perf_counter()
         self.state.advance(1, self.u, self.ab, parallel=self.parallel)
 
     def observe(self, rewards: bool) -> tuple[np.ndarray, np.ndarray | None, dict]:
@@ -68,13 +129,13 @@ class _Engine:
         r = np.empty(n, np.float64) if rewards else self._no_rewards
         bd, av, hm = np.empty(n), np.empty(n), np.empty(n)
         task, limit, weight = self._task
-        kernel = (
-            KK.observe_parallel if self.parallel and n >= _PARALLEL_OBSERVE else (KK.observe_serial)
-        )
-        kernel(
+        par = self.parallel and n >= _PARALLEL_OBSERVE
+        (KK.observe_parallel if par else KK.observe_serial)(
             s.fields, s.bands, s.costs, s.totals, s.hams, self.levels, task, limit, weight,
             self._off, r, bd, av, hm, obs,
         )  # fmt: skip
+        if rewards and self.chooser is not None:  # the step's parallelisable part, timed
+            self.chooser.record(self.parallel, time.perf_counter() - self._t0)
         stats = {"t": s.ts.copy(), "band": s.bands.copy(), "band_density": bd, "avrho": av}
         stats["hamming"] = hm
         return obs, (r if rewards else None), stats

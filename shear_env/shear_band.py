@@ -302,10 +302,12 @@ class ShearBandVectorEnv(VectorEnv):
             and info are in ``info["final_obs"]``, ``info["final_info"]``) or ``DISABLED`` (reset
             with ``reset(options={"reset_mask": mask})``).
         render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
-        parallel: spread the lattices over all cores (numba threads). On a machine whose cores
-            are busy with other processes a parallel step waits for its slowest thread, which
-            can take a scheduler time slice (milliseconds); ``parallel=False`` then steps on
-            the calling thread alone, identically.
+        parallel: ``True``: spread the lattices over all cores (numba threads); ``False``: step
+            them on the calling thread; ``"auto"`` (default): time both every 1024 steps and
+            use the faster. On an idle machine the parallel step wins; on one whose cores are
+            busy (other processes, or torch's threads in the same process) a parallel step
+            waits for its slowest thread, which can cost a scheduler time slice (milliseconds).
+            All three give identical numbers.
         render_scale, **kwargs: as for ``ShearBandEnv``.
     """
 
@@ -322,11 +324,11 @@ class ShearBandVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         render_mode: str | None = None,
         render_scale: int = 8,
-        parallel: bool = True,
+        parallel: bool | str = "auto",
         **kwargs: Any,
     ) -> None:
-        if not isinstance(parallel, bool | np.bool_):
-            raise ValueError(f"parallel must be True or False, got {parallel!r}")
+        if not (isinstance(parallel, bool | np.bool_) or parallel == "auto"):
+            raise ValueError(f"parallel must be True, False or 'auto', got {parallel!r}")
         if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
             raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
         if max_episode_steps is not None and (
@@ -359,7 +361,7 @@ class ShearBandVectorEnv(VectorEnv):
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.noop_action = p.noop_action
 
-        self._engine = _Engine(p, self.num_envs, parallel=bool(parallel))
+        self._engine = _Engine(p, self.num_envs, parallel=parallel)
         self._streams = _UniformStreams(self.num_envs, p.lx)
         self._autoreset = np.zeros(self.num_envs, np.bool_)
         self._started = False

@@ -12,6 +12,7 @@ from test_env import assert_same
 
 from core import ShearModel
 from shear_env import ENV_ID, ShearBandVectorEnv
+from shear_env._engine import _ParallelChooser
 
 MODES = [AutoresetMode.NEXT_STEP, AutoresetMode.SAME_STEP]
 
@@ -85,7 +86,7 @@ def test_disabled_autoreset_with_reset_mask_equals_single_envs():
             )
 
 
-@pytest.mark.parametrize("parallel", [True, False])
+@pytest.mark.parametrize("parallel", [True, False, "auto"])
 def test_noop_sub_env_i_reproduces_core_model_seeded_seed_plus_i(parallel):
     n = 6
     env = gym.make_vec(
@@ -165,6 +166,7 @@ def test_bad_vector_actions_raise_value_errors(actions, match):
         ({"task": "x"}, "task"),
         ({"colour": "red"}, "colour"),
         ({"parallel": "yes"}, "parallel"),
+        ({"parallel": None}, "parallel"),
     ],
 )
 def test_bad_vector_keyword_arguments_raise_value_errors_naming_them(kwargs, name):
@@ -192,3 +194,46 @@ def test_vector_render_returns_one_frame_per_sub_env():
     single = gym.make(ENV_ID, lx=8, ly=6, render_mode="rgb_array", render_scale=2)
     single.reset(seed=1)
     np.testing.assert_array_equal(frames[1], single.render())
+
+
+def test_auto_parallel_switches_modes_without_changing_a_number():
+    envs = [ShearBandVectorEnv(4, lx=8, ly=8, parallel=p) for p in ("auto", False)]
+    envs[0]._engine.chooser = _ParallelChooser(base=8, cap=8, window=4)  # probe often
+    rngs = [np.random.default_rng(0), np.random.default_rng(0)]
+    assert_same(*(e.reset(seed=9) for e in envs))
+    modes = []
+    for _ in range(150):
+        outs = [e.step(random_actions(r, 4)) for e, r in zip(envs, rngs, strict=True)]
+        assert_same(*outs)
+        modes.append(envs[0]._engine.parallel)
+    assert set(modes) == {True, False}
+
+
+def run_chooser(chooser, cost, steps):
+    """The modes a chooser picks when a step costs ``cost(mode, k)`` seconds."""
+    picked = []
+    for k in range(steps):
+        mode = chooser.pick()
+        picked.append(mode)
+        chooser.record(mode, cost(mode, k))
+    return picked
+
+
+def test_parallel_chooser_moves_to_the_faster_mode_and_backs_off_probing():
+    # serial much faster (busy machine): it switches at the first probe, then probes rarely
+    c = _ParallelChooser(base=10, cap=80, probe=3, window=4)
+    picked = run_chooser(c, lambda mode, k: 50.0 if mode else 1.0, 400)
+    assert all(picked[:4]) and not any(picked[4:7])  # 4 parallel, probe serial, switch
+    probes = [k for k in range(7, 400) if picked[k]]
+    gaps = np.diff([k for k in probes if not picked[k - 1]])
+    assert list(gaps[:4]) == [23, 43, 83, 83]  # 10, 20, 40, 80 serial steps + 3 probe steps
+    # parallel faster (idle machine): it stays parallel; the probes lose and back off
+    c = _ParallelChooser(base=10, cap=80, probe=3, window=4)
+    picked = run_chooser(c, lambda mode, k: 1.0 if mode else 2.0, 400)
+    assert sum(not m for m in picked) == 3 * 6 and all(picked[:4])
+    # conditions change: a slowdown of the current mode brings the probe forward
+    c = _ParallelChooser(base=10, cap=10_000, probe=3, window=4)
+    picked = run_chooser(c, lambda mode, k: (1.0 if k < 200 else 50.0) if mode else 2.0, 290)
+    trace = "".join("P" if m else "." for m in picked[200:])
+    # two slow steps double the median: probe serial (3 steps), switch, then rare probes back
+    assert trace == "PP" + "." * 13 + "PPP" + "." * 20 + "PPP" + "." * 40 + "PPP" + "." * 6
