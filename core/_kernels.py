@@ -246,6 +246,16 @@ SEARCH_EXACT = 0
 SEARCH_WINDOW = 1
 
 
+@njit(cache=True, inline="always")
+def _wrap(r, ly):
+    """``r mod ly`` for ``-ly <= r < 2 ly`` without a division."""
+    if r < 0:
+        return r + ly
+    if r >= ly:
+        return r - ly
+    return r
+
+
 @njit(cache=True)
 def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
     """Minimal band restricted to the tube of rows ``center[x] - w ... center[x] + w``.
@@ -268,7 +278,7 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
             if not periodic:
                 bp[0, o] = -128
                 continue
-            r = r % ly
+            r = _wrap(r, ly)
         a0[o] = field[0, r]
         bp[0, o] = 0
     for x in range(1, lx):
@@ -279,13 +289,18 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
         else:
             prev = a1
             cur = a0
+        # the tube moves by dc in {-1, 0, 1} rows (its centre is a band): row r + d of the
+        # previous column sits at offset o + d - dc there, no modular arithmetic per cell
+        dc = _wrap(base - base_prev + ly, ly) if periodic else base - base_prev
+        if dc > 1:
+            dc -= ly
         for o in range(nw):
             r = base + o
             if r < 0 or r >= ly:
                 if not periodic:
                     bp[x, o] = -128
                     continue
-                r = r % ly
+                r = _wrap(r, ly)
             best_row = -1
             best_val = prev[0]
             best_d = 0
@@ -296,13 +311,19 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
                         continue
                     if (not odd) and d == 1:
                         continue
+                op = o + d + dc  # (rr - base_prev) mod ly, for a tube that may wrap onto itself
+                if op < 0:
+                    op += ly
+                elif op >= ly:
+                    op -= ly
+                if op >= nw:
+                    continue
                 rr = r + d
                 if rr < 0 or rr >= ly:
                     if not periodic:
                         continue
-                    rr = rr % ly
-                op = (rr - base_prev) % ly
-                if op >= nw or bp[x - 1, op] == -128:
+                    rr = _wrap(rr, ly)
+                if bp[x - 1, op] == -128:  # outside an open lattice, or unreachable
                     continue
                 v = prev[op]
                 if best_row < 0 or v < best_val or (v == best_val and rr < best_row):
@@ -322,7 +343,7 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
     for o in range(nw):
         if bp[lx - 1, o] == -128:
             continue
-        r = (base_prev + o) % ly
+        r = _wrap(base_prev + o, ly)
         v = last[o]
         if best_o < 0 or v < best or (v == best and r < best_row):
             best_o = o
@@ -331,8 +352,8 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
     r = best_row
     band[lx - 1] = r
     for x in range(lx - 1, 0, -1):
-        o = (r - (center[x] - w)) % ly
-        r = (r + bp[x, o]) % ly
+        o = _wrap(r - (center[x] - w), ly)
+        r = _wrap(r + bp[x, o], ly)
         band[x - 1] = r
     return best
 
