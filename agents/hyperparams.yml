@@ -3,7 +3,7 @@
 # the command line: `--hp n_steps=128 policy_kwargs.net_arch.pi=[32]`.
 ShearBand-v0:
   default:
-    n_timesteps: 1000000        # env steps over all lattices
+    n_timesteps: 2000000        # env steps over all lattices
     n_envs: 16                  # lattices stepped together by the native batched env
     max_episode_steps: 256      # the registered time limit
     env_kwargs: {}              # ShearBand-v0 keywords (task, stress_limit, ...); ly, lx from the size
@@ -12,7 +12,7 @@ ShearBand-v0:
     batch_size: 1024
     n_epochs: 4
     learning_rate: 3.0e-4
-    gamma: 0.99
+    gamma: 0.995                # horizon ~200 steps: the objective is the 256-step return
     gae_lambda: 0.95
     clip_range: 0.2
     ent_coef: 0.0

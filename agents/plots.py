@@ -22,7 +22,7 @@ import torch
 
 from agents.baselines import noop, rollout, schedule
 from agents.evaluate import load_ppo
-from core.plotting import _plt, density_map
+from core.plotting import _plt, density_map, draw_band
 from shear_env.policies import ConstantRange
 
 COLORS = {"ppo": "C0", "noop": "C3", "best_constant": "C2", "schedule": "C1", "random": "C7"}
@@ -39,7 +39,8 @@ def _sidecars(model: Path) -> tuple[dict[str, Any], dict[str, Any]]:
 
 
 def learning_curves(models: list[Path], out: Path) -> Path:
-    """Validation return vs env steps, with the baselines on the same validation seeds."""
+    """Validation return vs env steps, with the baselines on the same validation seeds (a
+    baseline far below the curve is named in the legend, off the scale)."""
     plt = _plt()
     fig, axes = plt.subplots(1, len(models), figsize=(5.2 * len(models), 3.8), squeeze=False)
     for ax, m in zip(axes[0], models, strict=True):
@@ -63,10 +64,15 @@ def learning_curves(models: list[Path], out: Path) -> Path:
             "schedule": "schedule (StressGuard)",
             "noop": "no-op [0, 1]",
         }
+        lo_y = min(mu.min(), res["best_constant"].returns.mean()) - 0.5
+        hi_y = max(mu.max(), res["schedule"].returns.mean()) + 0.5
         for name, ro in res.items():
-            ax.axhline(ro.returns.mean(), color=COLORS[name], ls="--", lw=1, label=labels[name])
-        means = [ro.returns.mean() for ro in res.values()]
-        ax.set_ylim(min(*means, mu.min()) - 1, max(*means, mu.max()) + 1)
+            m = ro.returns.mean()
+            if m < lo_y:  # the no-op is far below: name it, off the scale
+                ax.plot([], [], color=COLORS[name], ls="--", lw=1, label=f"{labels[name]}: {m:.1f}")
+            else:
+                ax.axhline(m, color=COLORS[name], ls="--", lw=1, label=labels[name])
+        ax.set_ylim(lo_y, hi_y)
         ax.set_xlabel("env steps")
         ax.set_ylabel(f"mean return, validation seeds {lo}:{hi + 1}")
         ax.set_title(f"{_size(cfg)} lattice, task {cfg['env_kwargs'].get('task', 'stress_limit')}")
@@ -79,63 +85,75 @@ def learning_curves(models: list[Path], out: Path) -> Path:
 
 
 def behaviour(model: Path, out: Path, seed: int | None = None) -> list[Path]:
-    """PPO's refresh range, stress and bulk density over one held-out episode, and its density
-    maps against the no-op's (same seed, same times)."""
+    """PPO's refresh range, stress and bulk density over one held-out episode (whole and the
+    first steps), and its density maps against the schedule's and the no-op's (same seed, same
+    times)."""
     plt = _plt()
     cfg, ev = _sidecars(model)
     ek, steps = cfg["env_kwargs"], cfg["max_episode_steps"]
     seed = ev["seeds"][0] if seed is None else seed
-    times = [0, steps // 8, steps // 4, steps // 2, steps]
+    times = [0, steps // 32, steps // 16, steps // 8, steps]  # the action is early
     pol = {"ppo": load_ppo(model), "noop": noop(ek), "schedule": schedule(ek)[0]}
     res = rollout(pol, [seed], ek, steps, trajectories=True, snapshot_times=times)
     size = _size(cfg)
     limit = float(ek.get("stress_limit", 0.5))
 
-    fig, axes = plt.subplots(3, 1, figsize=(7, 7.5), sharex=True)
-    t = np.arange(1, steps + 1)
-    for name, ls in (("ppo", "-"), ("schedule", ":")):
-        r = res[name].refresh[:, 0]
-        lab = "PPO" if name == "ppo" else "schedule"
-        axes[0].fill_between(
-            t, r[:, 0], r[:, 1], step="pre", alpha=0.3 if name == "ppo" else 0.0, color=COLORS[name]
-        )
-        axes[0].step(t, r[:, 0], ls=ls, color=COLORS[name], lw=1, label=f"{lab}: a")
-        axes[0].step(t, r[:, 1], ls=ls, color=COLORS[name], lw=1.6, label=f"{lab}: b")
-    axes[0].set_ylabel("refresh range [a, b]")
-    axes[0].set_ylim(-0.03, 1.03)
-    axes[0].legend(fontsize=7, ncol=2)
-    tt = np.arange(0, steps + 1)
-    for name in ("ppo", "noop", "schedule"):
-        axes[1].plot(tt, res[name].band_density[:, 0], color=COLORS[name], lw=1, label=name)
-        axes[2].plot(tt, res[name].avrho[:, 0], color=COLORS[name], lw=1, label=name)
-    axes[1].axhline(limit, color="k", lw=0.8, ls="--", label="stress limit")
-    axes[1].set_ylabel("band density (stress)")
-    axes[1].legend(fontsize=7, ncol=4)
-    axes[2].set_ylabel("avrho (bulk density)")
-    axes[2].set_xlabel("t (steps)")
-    axes[2].legend(fontsize=7)
-    axes[0].set_title(
+    zoom = min(steps, 48)
+    fig, grid = plt.subplots(3, 2, figsize=(11, 7.5), sharex="col", width_ratios=[2, 1])
+    for col, t_max in enumerate((steps, zoom)):
+        axes = grid[:, col]
+        t = np.arange(1, t_max + 1)
+        for name, ls in (("ppo", "-"), ("schedule", ":")):
+            r = res[name].refresh[:t_max, 0]
+            lab = "PPO" if name == "ppo" else "schedule"
+            if name == "ppo":
+                axes[0].fill_between(t, r[:, 0], r[:, 1], step="pre", alpha=0.3, color=COLORS[name])
+            axes[0].step(t, r[:, 0], ls=ls, color=COLORS[name], lw=1, label=f"{lab}: a")
+            axes[0].step(t, r[:, 1], ls=ls, color=COLORS[name], lw=1.6, label=f"{lab}: b")
+        axes[0].set_ylim(-0.03, 1.03)
+        tt = np.arange(0, t_max + 1)
+        for name in ("ppo", "noop", "schedule"):
+            kw = {"color": COLORS[name], "lw": 1, "label": name}
+            axes[1].plot(tt, res[name].band_density[: t_max + 1, 0], **kw)
+            axes[2].plot(tt, res[name].avrho[: t_max + 1, 0], **kw)
+        axes[1].axhline(limit, color="k", lw=0.8, ls="--", label="stress limit")
+        axes[2].set_xlabel("t (steps)" if col == 0 else f"t (steps), the first {zoom}")
+    grid[0, 0].set_ylabel("refresh range [a, b]")
+    grid[1, 0].set_ylabel("band density (stress)")
+    grid[2, 0].set_ylabel("avrho (bulk density)")
+    grid[0, 0].legend(fontsize=7, ncol=2)
+    grid[1, 0].legend(fontsize=7, ncol=4)
+    grid[2, 0].legend(fontsize=7)
+    fig.suptitle(
         f"{size}, held-out seed {seed}: returns PPO {res['ppo'].returns[0]:.2f}, "
         f"schedule {res['schedule'].returns[0]:.2f}, no-op {res['noop'].returns[0]:.2f}",
-        fontsize=9,
+        fontsize=10,
     )
     fig.tight_layout()
     p1 = out / f"rl_actions_{size}.png"
-    fig.savefig(p1, dpi=120)
+    fig.savefig(p1, dpi=110)
     plt.close(fig)
 
     periodic = ek.get("boundary", "periodic") == "periodic"
-    fig, axes = plt.subplots(2, len(times), figsize=(2.6 * len(times), 5.6))
-    for row, name in enumerate(("ppo", "noop")):
+    rows = {"ppo": "PPO", "schedule": "schedule", "noop": "no-op"}
+    fig, axes = plt.subplots(len(rows), len(times), figsize=(2.5 * len(times) + 1, 7.8))
+    for row, (name, label) in enumerate(rows.items()):
         for col, tm in enumerate(times):
             ax = axes[row, col]
-            im = density_map(
-                ax, res[name].fields[tm][0], res[name].bands[tm][0], periodic=periodic, vmin=0.0
+            im = density_map(ax, res[name].fields[tm][0], periodic=periodic, vmin=0.0)
+            # red, not the paper's black: a dilated band has density 0 and is black itself
+            draw_band(
+                ax,
+                res[name].bands[tm][0],
+                res[name].fields[tm].shape[1],
+                periodic,
+                color="red",
+                lw=1.0,
             )
-            ax.set_title(f"{'PPO' if name == 'ppo' else 'no-op'}, t = {tm}", fontsize=9)
-            ax.set_xlabel("")
-            ax.set_ylabel("")
-    fig.colorbar(im, ax=axes, shrink=0.8, label="density")
+            ax.set_title(f"{label}, t = {tm}", fontsize=9)
+            ax.set_xlabel("x" if row == len(rows) - 1 else "")
+            ax.set_ylabel("y" if col == 0 else "")
+    fig.colorbar(im, ax=axes, shrink=0.6, label="density")
     p2 = out / f"rl_density_{size}.png"
     fig.savefig(p2, dpi=110)
     plt.close(fig)

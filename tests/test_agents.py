@@ -160,8 +160,9 @@ def test_committed_model_loads_and_replays_its_evaluation(model):
         action, _ = ppo.predict(obs, deterministic=True)
         obs, r, term, trunc, _ = env.step(action)
         total, done = total + r, term or trunc
-    # The single env equals the vector env's sub-env, so the committed evaluation replays.
-    assert total == pytest.approx(ev["policies"]["ppo"]["returns"][0], rel=1e-5, abs=1e-5)
+    # The single env equals the vector env's sub-env, so the committed evaluation replays (the
+    # tolerance allows another CPU's float rounding in the network, not another policy).
+    assert total == pytest.approx(ev["policies"]["ppo"]["returns"][0], rel=1e-3, abs=1e-3)
     assert ev["comparison"]["noop"]["ppo_better_by_3_sem"]
     assert ev["comparison"]["random"]["ppo_better_by_3_sem"]
 
