@@ -25,7 +25,7 @@ import torch
 from agents.baselines import noop, rollout, schedule
 from agents.evaluate import check_policy
 from agents.policy_io import LoadedPolicy, load_policy, loads_strict
-from core.plotting import _plt, density_map, draw_band
+from shear_env.plotting import density_map, draw_band, pyplot
 from shear_env.policies import ConstantRange
 
 COLORS = {"ppo": "C0", "noop": "C3", "best_constant": "C2", "schedule": "C1", "random": "C7"}
@@ -71,7 +71,7 @@ Loaded = tuple[LoadedPolicy, dict, dict]
 def learning_curves(models: list[Loaded], out: Path) -> Path:
     """Validation return vs env steps, with the baselines on the same validation seeds (a
     baseline far below the curve is named in the legend, off the scale)."""
-    plt = _plt()
+    plt = pyplot()
     fig, axes = plt.subplots(1, len(models), figsize=(5.2 * len(models), 3.8), squeeze=False)
     for ax, (_, cfg, ev) in zip(axes[0], models, strict=True):
         c = cfg["learning_curve"]
@@ -117,7 +117,7 @@ def behaviour(model: Loaded, out: Path, seed: int | None = None) -> list[Path]:
     """PPO's refresh range, stress and bulk density over one held-out episode (whole and the
     first steps), and its density maps against the schedule's and the no-op's (same seed, same
     times)."""
-    plt = _plt()
+    plt = pyplot()
     policy, cfg, ev = model
     ek, steps = cfg["env_kwargs"], cfg["max_episode_steps"]
     seed = ev["seeds"][0] if seed is None else seed

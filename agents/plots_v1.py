@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 import agents
-from core.plotting import _plt
+from shear_env.plotting import pyplot
 
 NAMES = ("ppo", "greedy", "planner")
 COLORS = {"ppo": "C0", "greedy": "C1", "planner": "C2"}
@@ -70,7 +70,7 @@ def learning_curves(models: list[Path], out: Path, runs: list[Path] = ()) -> Pat
     """Each model's normalised return on its evaluation seeds against env steps and training
     wall time (one row per model) and, in a last row, the return minus greedy's on the same
     seeds of the ``runs`` (``agents.ppo`` run directories)."""
-    plt = _plt()
+    plt = pyplot()
     extra = [run_curve(r) for r in runs]
     n_rows = len(models) + (1 if extra else 0)
     fig, axes = plt.subplots(n_rows, 2, figsize=(10, 3.2 * n_rows), squeeze=False)
@@ -111,7 +111,7 @@ def learning_curves(models: list[Path], out: Path, runs: list[Path] = ()) -> Pat
 
 
 def choices(pol: Any, rep: dict, out: Path) -> Path:
-    plt = _plt()
+    plt = pyplot()
     from shear_env.reference import LOOKAHEAD_VALUES
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.6), sharey=True)
@@ -137,7 +137,7 @@ def choices(pol: Any, rep: dict, out: Path) -> Path:
 
 
 def episode(pol: Any, rep: dict, out: Path, i: int = 0) -> Path:
-    plt = _plt()
+    plt = pyplot()
     from shear_env.reference import LOOKAHEAD_VALUES
 
     fig, axes = plt.subplots(1, 3, figsize=(12, 3.4))

@@ -623,7 +623,7 @@ class NativeEnv:
 
 def subset_view(env: Any, idx: np.ndarray):
     """``shear_env.reference.EnvView`` of lattices ``idx`` of a v1 vector env (copies)."""
-    from core._batch import BatchState
+    from core.batch import BatchState
     from shear_env import reference
 
     view = reference.env_view(env)

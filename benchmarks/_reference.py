@@ -1,6 +1,6 @@
 """Yardsticks and baselines for ``bench_core.py``: tuned reference DPs, NumPy and networkx.
 
-Every band search here solves the problem of ``core._kernels.dp_band`` for the periodic
+Every band search here solves the problem of ``core.kernels.dp_band`` for the periodic
 ``site`` lattice (rows ``y-1, y, y+1`` in the next column, rows wrap, free band ends) and
 returns the same band on fields without exact ties (the benchmark asserts it).
 

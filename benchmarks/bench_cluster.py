@@ -18,7 +18,7 @@ from pathlib import Path
 
 import core
 from core.ensemble import _Runner
-from core.sweep import open_client
+from core.ensemble.sweep import open_client
 
 
 def _cpu() -> str:

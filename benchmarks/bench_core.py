@@ -44,8 +44,8 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 import _reference as R  # noqa: E402
 
 from core import ModelConfig, ShearModel, minimal_band, run_ensemble  # noqa: E402
-from core import _kernels as K  # noqa: E402
-from core._batch import BatchState, Recording  # noqa: E402
+from core import kernels as K  # noqa: E402
+from core.batch import BatchState, Recording  # noqa: E402
 from core.ensemble import log_times  # noqa: E402
 
 # ---------------------------------------------------------------------------------------------

@@ -38,7 +38,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 import shear_env  # noqa: E402
-from core._batch import BatchState  # noqa: E402
+from core.batch import BatchState  # noqa: E402
 from shear_env import ENV_ID, ENV_ID_V1  # noqa: E402
 
 

@@ -20,7 +20,7 @@ import numpy as np
 from numba import njit
 
 import core
-from core import _kernels as K
+from core import kernels as K
 
 
 @njit(cache=True)

@@ -3,8 +3,8 @@
 Knows nothing of Gymnasium, torch or plotting; ``shear_env`` and ``agents`` build on it.
 """
 
-from ._batch import sample_seeds
 from ._version import __version__
+from .batch import sample_seeds
 from .config import ModelConfig
 from .ensemble import (
     OBSERVABLES,

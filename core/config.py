@@ -329,7 +329,7 @@ class ModelConfig:
 
     def state_bytes(self, n: int = 1) -> int:
         """Bytes that ``n`` lattices of this config hold while they are stepped
-        (``core._batch.BatchState``: fields, int8 back-pointers, bands, accumulators), plus
+        (``core.batch.BatchState``: fields, int8 back-pointers, bands, accumulators), plus
         the transient float64 arrays of drawing one initial field."""
         el = self.n_elements
         item = np.dtype(self.dtype).itemsize

@@ -7,8 +7,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-from . import _kernels as K
-from ._batch import BatchState, as_generator
+from . import kernels as K
+from .batch import BatchState, as_generator
 from .config import (
     BOUNDARIES,
     LATTICES,
@@ -114,7 +114,7 @@ def _minimal_hier_band(rho) -> tuple[np.ndarray, float]:
 
 
 def _unit(v: float) -> float:
-    """``v`` clamped to [0, 1] (NaN stays NaN), as ``core._kernels.avrho_of`` records it."""
+    """``v`` clamped to [0, 1] (NaN stays NaN), as ``core.kernels.avrho_of`` records it."""
     return min(max(v, 0.0), 1.0)
 
 

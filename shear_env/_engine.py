@@ -1,6 +1,6 @@
 """What the single env (N = 1) and the native vector env (N = num_envs) share.
 
-``_Engine`` holds one ``core._batch.BatchState`` of N lattices and turns actions into refresh
+``_Engine`` holds one ``core.batch.BatchState`` of N lattices and turns actions into refresh
 ranges, one kernel call into rewards, and the state into observations and info arrays.
 ``_UniformStreams`` buffers each sub-env's uniforms so that one generator call feeds many steps
 while every sub-env sees exactly the stream a single env would draw.
@@ -13,7 +13,7 @@ import time
 
 import numpy as np
 
-from core._batch import BatchState
+from core.batch import BatchState
 
 from . import _kernels as KK
 from .params import EnvParams, not_finite_error

@@ -2,7 +2,7 @@
 rewards and info, for all N lattices in one call each (plain arrays in, ``out`` arrays written).
 
 One implementation serves the single env (N = 1) and the vector env, so both compute the same
-numbers bit for bit; the arithmetic follows ``core._batch.BatchState`` (``avrho``,
+numbers bit for bit; the arithmetic follows ``core.batch.BatchState`` (``avrho``,
 ``band_density``) operation by operation.
 """
 

@@ -8,7 +8,7 @@ One sum-only dynamic programme (no back-pointers; the tie rule does not change a
 over each lattice for all ``K`` values together: the accumulator is ``(Ly, K)`` with the values
 contiguous, so the inner loop over values vectorises. It sums in float64 in the field's own
 units (grid integers for quantised dtypes, exact below ``2**53``), in the order of
-``core._kernels.dp_band`` and ``band_sum``, so for float64 and quantised fields ``f(v)`` is
+``core.kernels.dp_band`` and ``band_sum``, so for float64 and quantised fields ``f(v)`` is
 bit for bit the ``band_density`` the refresh ``[v, v]`` produces; for float32 fields it is the
 exact float64 minimum over the float32 values (the core's float32-accumulated search may pick a
 band within float32 rounding of it).
@@ -21,8 +21,8 @@ import weakref
 import numpy as np
 from numba import njit, prange
 
-from core import _kernels as K
-from core._batch import BatchState
+from core import kernels as K
+from core.batch import BatchState
 
 
 @njit(cache=True, inline="always")
@@ -152,7 +152,7 @@ def lookahead(
     over the cores.
     """
     if not isinstance(state, BatchState):
-        raise ValueError(f"state must be a core._batch.BatchState, got {type(state).__name__}")
+        raise ValueError(f"state must be a core.batch.BatchState, got {type(state).__name__}")
     if state.hier:
         raise ValueError("lookahead supports the site and tilted lattices, not 'hierarchical'")
     if not isinstance(values, np.ndarray) or values.dtype != np.float64:
@@ -408,7 +408,7 @@ def greedy_pick_all(f, values, limits, penalty, tol, idx):
 
 def _drop_stale_cache() -> None:
     """Numba's on-disk cache of a kernel is keyed by its own file only, but the kernels here
-    compile ``core._kernels``' functions into themselves: when that file changes, empty their
+    compile ``core.kernels``' functions into themselves: when that file changes, empty their
     cache index (once; the stamp is kept next to the cache) so they are compiled afresh."""
     import hashlib
     from pathlib import Path

@@ -5,7 +5,7 @@
     python -m shear_env.reference --help
 
 Every policy acts on a vector env through its exact float64 state (``env.state``, the
-``core._batch.BatchState``; ``env.stress_limits``, ``env.steps_left``, ...), never the float32
+``core.batch.BatchState``; ``env.stress_limits``, ``env.steps_left``, ...), never the float32
 observation, and returns Box actions for the env's ``action_mode``
 (``shear_env.action_from_refresh``):
 
@@ -40,8 +40,8 @@ from typing import Any
 
 import numpy as np
 
-from core._batch import BatchState
-from core._version import __version__
+from core import __version__
+from core.batch import BatchState
 
 from . import _lookahead as LA
 from .params import action_from_refresh, refresh_from_action

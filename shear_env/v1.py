@@ -2,7 +2,7 @@
 
 The single env (``ShearBandV1Env``) and the native batched vector env
 (``ShearBandV1VectorEnv``) live here, on the same ``shear_env._engine._Engine`` /
-``core._batch.BatchState`` as ``ShearBand-v0``; ``shear_env/__init__.py`` registers both under
+``core.batch.BatchState`` as ``ShearBand-v0``; ``shear_env/__init__.py`` registers both under
 one id. The spec is the docstring of ``ShearBandV1Env``.
 """
 
@@ -349,7 +349,7 @@ class _Accessors:
 
     @property
     def state(self):
-        """The ``core._batch.BatchState`` of the lattices (N = 1 for the single env)."""
+        """The ``core.batch.BatchState`` of the lattices (N = 1 for the single env)."""
         return self._core.engine.state
 
     @property
@@ -444,7 +444,7 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
     it): the band density the deterministic refresh ``[v, v]`` leads to
     (``shear_env.v1.LOOKAHEAD_VALUES`` holds the ``v_k``). The observation is float32; solvers
     read the exact float64 state through ``env.unwrapped.state`` (the
-    ``core._batch.BatchState``), ``.stress_limits``, ``.rho_inits``, ``.steps_left``,
+    ``core.batch.BatchState``), ``.stress_limits``, ``.rho_inits``, ``.steps_left``,
     ``.budget`` and ``.params``.
 
     ## Rewards

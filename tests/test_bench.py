@@ -6,8 +6,8 @@ import json
 
 import numpy as np
 
-from core import bench
-from core.cli import main
+from shearband import bench
+from shearband.cli import main
 
 
 def test_bench_smoke_preset_writes_table_json_and_pareto(tmp_path, capsys):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import core
-from core.cli import main
+from shearband.cli import main
 
 
 def test_rollout_writes_result_config_and_figures(tmp_path, capsys):
@@ -99,6 +99,6 @@ def test_rollout_refuses_to_overwrite_and_reports_bad_input(tmp_path):
 
 def test_console_script_is_installed():
     exe = subprocess.run(
-        [sys.executable, "-m", "core.cli", "--version"], capture_output=True, text=True, check=True
+        [sys.executable, "-m", "shearband", "--version"], capture_output=True, text=True, check=True
     )
     assert core.__version__ in exe.stdout

@@ -9,7 +9,7 @@ import pytest
 from naive import brute_force_band, brute_force_tube_band, is_valid_band
 
 import core
-from core import _kernels as K
+from core import kernels as K
 
 DTYPES = ["float64", "float32", "uint16", "uint32"]
 LATTICES = [("site", "periodic"), ("site", "open"), ("tilted", "periodic"), ("tilted", "open")]

@@ -19,7 +19,7 @@ RUN_SECONDS = 6.0  # how long the interrupted rollout lasts at the measured spee
 
 
 def _cli(*args):
-    return [sys.executable, "-m", "core.cli", "rollout", *args]
+    return [sys.executable, "-m", "shearband", "rollout", *args]
 
 
 def _snapshot_times(steps):
@@ -33,7 +33,7 @@ def sized_reference():
     A fixed step count would make the kill race the run: on a quiet machine the whole rollout
     could finish before it is killed. Measuring first keeps the run ~RUN_SECONDS long anywhere.
     """
-    from core.cli import ROLLOUT_OBSERVABLES
+    from shearband.cli import ROLLOUT_OBSERVABLES
 
     cfg = core.ModelConfig(lx=LX, ly=LX)
     kw = dict(observables=ROLLOUT_OBSERVABLES)

@@ -8,9 +8,9 @@ import sys
 import numpy as np
 import pytest
 
-from core.cli import main
 from core.config import ModelConfig
 from core.ensemble import load_result, run_ensemble
+from shearband.cli import main
 
 xr = pytest.importorskip("xarray")
 

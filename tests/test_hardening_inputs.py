@@ -20,12 +20,12 @@ import core.config as C
 import shear_env  # noqa: F401  (registers the envs)
 import shear_env.shear_band as SB
 from core import ModelConfig, ShearModel, minimal_band
-from core import reproduce as R
-from core._batch import BatchState
-from core.cli import main
+from core.batch import BatchState
 from core.ensemble import output_lock
 from shear_env import ENV_ID, ShearBandVectorEnv
 from shear_env.params import check_actions
+from shearband import reproduce as R
+from shearband.cli import main
 
 NAN, INF = float("nan"), float("inf")
 
@@ -519,10 +519,10 @@ def test_reproduce_checks_its_arguments_before_any_work(kwargs, words, tmp_path)
 
 
 def test_reproduce_cli_refuses_a_bad_figure_before_starting_a_cluster(tmp_path, monkeypatch):
-    import core.sweep
+    import core.ensemble.sweep
 
     started = []
-    monkeypatch.setattr(core.sweep, "open_client", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(core.ensemble.sweep, "open_client", lambda *a, **k: started.append(a))
     with pytest.raises(SystemExit, match="unknown figure"):
         main(["reproduce", "fig99", "--cluster", "local", "--out", str(tmp_path / "o")])
     assert not started
@@ -586,7 +586,7 @@ def _try_lock(folder, err):
 
 
 def test_bench_refuses_bad_arguments_and_out_before_measuring(tmp_path, monkeypatch):
-    from core import bench
+    from shearband import bench
 
     monkeypatch.setattr(bench, "run_ensemble", lambda *a, **k: pytest.fail("measured"))
     for kwargs, words in [

@@ -1,7 +1,7 @@
 """Hardening of runs, the CLI and sweeps: no run is lost, nothing hangs, every bad input gets
 a clear message, and nothing read back from disk is trusted before it is validated.
 
-Each test drives a public entry point (``shearband`` through ``core.cli.main`` or a
+Each test drives a public entry point (``shearband`` through ``shearband.cli.main`` or a
 subprocess, ``run_ensemble``, ``resume_ensemble``, ``run_sweep``, ``load_result``) and checks
 the exact outcome: the error type and the words the message must contain, that nothing on disk
 changed, or that the result equals the uninterrupted run's bit for bit. Cases whose failure
@@ -26,8 +26,8 @@ import pytest
 
 import core
 import core.ensemble as E
-from core.cli import main
-from core.sweep import Sweep, run_sweep
+from core.ensemble.sweep import Sweep, run_sweep
+from shearband.cli import main
 
 LX, LY, STEPS, SAMPLES, SEED = 8, 6, 60, 4, 7
 OBS = ("avrho", "hamming")
@@ -101,7 +101,7 @@ def _cli_proc(args, timeout=300, mem=8 * GIB):
         resource.setrlimit(resource.RLIMIT_AS, (mem, mem))
 
     try:
-        p = subprocess.run([sys.executable, "-m", "core.cli", *args], capture_output=True,
+        p = subprocess.run([sys.executable, "-m", "shearband", *args], capture_output=True,
                            text=True, timeout=timeout, preexec_fn=cap)  # fmt: skip
     except subprocess.TimeoutExpired:
         return "timeout", ""
@@ -403,7 +403,7 @@ def test_two_real_rollouts_into_one_folder(tmp_path, capsys):
     out = tmp_path / "run"
     args = ["--lx", "32", "--steps", "100000000", "--samples", "2", "--quiet", "--no-plots",
             "--out", str(out), "--checkpoint-every", "0.5"]  # fmt: skip
-    p = subprocess.Popen([sys.executable, "-m", "core.cli", "rollout", *args])
+    p = subprocess.Popen([sys.executable, "-m", "shearband", "rollout", *args])
     try:
         deadline = time.monotonic() + 120
         while not (out / "checkpoint.npz").exists():

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from core import ModelConfig, minimal_band
-from core._batch import BatchState
+from core.batch import BatchState
 from shear_env._lookahead import grid_values, lookahead
 
 VALUES = np.linspace(0.0, 1.0, 21)

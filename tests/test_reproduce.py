@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 import core
-from core import reproduce as R
-from core.cli import main
+from shearband import reproduce as R
+from shearband.cli import main
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -154,7 +154,7 @@ def test_durable_sweep_path_equals_the_direct_runs_and_resumes(tmp_path):
     """The paper preset's path (one durable sweep, here on a loopback LocalCluster) gives the
     same ensembles as running each spec directly; a rerun computes nothing."""
     pytest.importorskip("dask.distributed")
-    from core.sweep import open_client
+    from core.ensemble.sweep import open_client
 
     direct = tmp_path / "direct"
     R.reproduce(["fig6"], "tiny", direct, progress=False, log=lambda s: None)

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import core
-from core.sweep import Sweep, open_client, run_sweep
+from core.ensemble.sweep import Sweep, open_client, run_sweep
 
 pytest.importorskip("dask.distributed")
 
@@ -120,7 +120,7 @@ def test_bad_sweep_configs_are_clear_errors(change, match):
 
 
 def test_sweep_cli_reads_toml(tmp_path, capsys):
-    from core.cli import main
+    from shearband.cli import main
 
     cfg = tmp_path / "s.toml"
     cfg.write_text("steps = 30\nsamples = 2\n[grid]\nlx = [6, 8]\nrho_init = 0.3\n")

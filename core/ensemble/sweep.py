@@ -35,7 +35,6 @@ import math
 import os
 import re
 import sys
-import time
 import tomllib
 from dataclasses import dataclass, field, fields
 from pathlib import Path
@@ -43,8 +42,8 @@ from typing import Any
 
 import numpy as np
 
-from ._version import __version__
-from .config import (
+from .._version import __version__
+from ..config import (
     BOUNDARIES,
     DTYPES,
     LATTICES,
@@ -56,9 +55,8 @@ from .config import (
     check_refresh,
     check_unit,
     check_whole,
-    count_arg,
 )
-from .ensemble import (
+from . import (
     DEFAULT_OBSERVABLES,
     MAX_SAMPLES,
     MAX_SEED,
@@ -444,65 +442,3 @@ def open_client(
         if dashboard:
             print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
         yield client
-
-
-def add_parser(sub) -> None:
-    p = sub.add_parser("sweep", help="run a grid of ensembles (in-process or on Dask)")
-    p.add_argument("config", help="the sweep's TOML file (see core/sweep.py)")
-    p.add_argument("--out", default="runs/sweep", help="output directory")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument(
-        "--cluster", choices=["local"], default=None, help="start a Dask LocalCluster on loopback"
-    )
-    g.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="tcp://HOST:PORT",
-        help="use a running Dask scheduler (trusted: see docs/cluster.md)",
-    )
-    p.add_argument(
-        "--workers",
-        type=count_arg(1, MAX_WORKERS),
-        default=2,
-        help="LocalCluster worker processes",
-    )
-    p.add_argument("--threads", type=count_arg(1, MAX_STEPS), default=None, help="cores per task")
-    p.add_argument(
-        "--timeout",
-        type=float,
-        default=30.0,
-        metavar="SECONDS",
-        help="how long to wait for --scheduler to answer",
-    )
-    p.add_argument("--dashboard", action="store_true", help="serve and print the Dask dashboard")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=_cli)
-
-
-def _cli(args) -> int:
-    import shlex
-
-    sweep = Sweep.from_file(args.config)  # a bad file is a ValueError: `main` reports it
-    if args.scheduler is not None:
-        check_scheduler_address(args.scheduler)
-    command = shlex.join(["shearband", *args.argv])
-    t0 = time.perf_counter()
-    with (
-        output_lock(args.out, command),  # before a cluster starts; run_sweep nests in it
-        open_client(
-            args.cluster, args.scheduler, args.workers, args.dashboard, args.timeout
-        ) as client,
-    ):
-        counts = run_sweep(
-            sweep,
-            args.out,
-            client=client,
-            threads=args.threads,
-            progress=not args.quiet,
-            command=command,
-        )
-    print(
-        f"sweep: {counts['points']} points, {counts['computed']} chunks computed, "
-        f"{counts['reused']} reused, {time.perf_counter() - t0:.1f} s -> {args.out}"
-    )
-    return 0

@@ -23,11 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._version import __version__
-from .config import ModelConfig, check_choice, check_whole, count_arg
-from .ensemble import MAX_SEED as _ENSEMBLE_MAX_SEED
-from .ensemble import atomic_write_text, output_lock, run_ensemble
-from .model import ShearModel
+from core import __version__
+from core.config import ModelConfig, check_choice, check_whole, count_arg
+from core.ensemble import MAX_SEED as _ENSEMBLE_MAX_SEED
+from core.ensemble import atomic_write_text, output_lock, run_ensemble
+from core.model import ShearModel
 
 #: Largest base seed: the bench seeds its runs with ``seed`` up to ``seed + 2000 + 8``, which
 #: must stay within ``core.ensemble.MAX_SEED``.

@@ -20,9 +20,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._version import __version__
-from .config import BOUNDARIES, DTYPES, LATTICES, MAX_STEPS, SEARCHES, ModelConfig, count_arg
-from .ensemble import (
+from core import __version__
+from core.config import BOUNDARIES, DTYPES, LATTICES, MAX_STEPS, SEARCHES, ModelConfig, count_arg
+from core.ensemble import (
     MAX_SAMPLES,
     MAX_SEED,
     OBSERVABLES,
@@ -176,7 +176,7 @@ def _finish(out: Path, result, elapsed: float, plots: bool) -> int:
     print(f"wrote {path} ({result.samples} samples x {result.steps} steps in {elapsed:.1f} s)")
     _summary(result)
     if plots:
-        from .plotting import plot_result
+        from shearband.plotting import plot_result
 
         for p in plot_result(result, out):
             print(f"wrote {p}")
@@ -196,7 +196,7 @@ def _summary(result) -> None:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from .plotting import plot_result
+    from shearband.plotting import plot_result
 
     result = load_result(args.dir)
     for p in plot_result(result, args.out or Path(args.dir)):
@@ -369,7 +369,8 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--force", action="store_true", help="overwrite an existing FILE")
     x.set_defaults(func=_export)
 
-    from . import bench, reproduce, sweep  # each module registers its own sub-command
+    from shearband import bench, reproduce
+    from shearband.cli import sweep  # each module registers its own sub-command
 
     reproduce.add_parser(sub)
     sweep.add_parser(sub)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import _kernels as K
+from . import kernels as K
 from .config import ModelConfig
 
 _EMPTY_I64 = np.zeros(0, np.int64)

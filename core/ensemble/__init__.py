@@ -23,10 +23,10 @@ from typing import Any
 import numba
 import numpy as np
 
-from . import _kernels as K
-from ._batch import BatchState, Recording, as_generator, sample_seeds
-from ._version import __version__
-from .config import MAX_STEPS, ModelConfig, available_memory, check_memory, format_bytes
+from .. import kernels as K
+from .._version import __version__
+from ..batch import BatchState, Recording, as_generator, sample_seeds
+from ..config import MAX_STEPS, ModelConfig, available_memory, check_memory, format_bytes
 
 #: Observables ``run_ensemble`` can record. Scalars are per recording time; ``activity`` is the
 #: count n_a(y) on column ``x0`` (``sigma_cum`` is its cumulative sum); ``snapshots`` are whole
@@ -450,6 +450,7 @@ class EnsemblePlan:
     snapshot_samples: int
     x0: int
     hamming_windows: tuple[int, ...]
+    name: str = ""  # a key for caches, sweeps and file names; no effect on the numbers
 
     def to_dict(self) -> dict[str, Any]:
         d = {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -505,8 +506,14 @@ def plan_ensemble(
     snapshot_samples: int = 1,
     x0: int | None = None,
     hamming_windows: Sequence[int] | None = None,
+    name: str = "",
 ) -> EnsemblePlan:
-    """Validate the arguments of ``run_ensemble`` (see there) into an ``EnsemblePlan``."""
+    """Validate the arguments of ``run_ensemble`` (see there) into an ``EnsemblePlan``.
+
+    ``name`` labels the plan (the key of a sweep point or of a cached reproduction run).
+    """
+    if not isinstance(name, str):
+        raise ValueError(f"name must be a str, got {type(name).__name__}")
     if not isinstance(config, ModelConfig):
         raise ValueError(f"config must be a core.ModelConfig, got {type(config).__name__}")
     steps = _check_count(steps, "steps", 0)
@@ -569,6 +576,7 @@ def plan_ensemble(
         snapshot_samples=snapshot_samples,
         x0=int(x0),
         hamming_windows=tuple(int(t) for t in win),
+        name=name,
     )
 
 
@@ -1262,6 +1270,8 @@ class _Check:
 def _plan_from_dict(d, chk: _Check) -> EnsemblePlan:
     """A stored plan, re-validated through ``plan_ensemble`` (the same code as a fresh run)."""
     names = set(EnsemblePlan.__dataclass_fields__)
+    if isinstance(d, dict) and "name" not in d:  # written before plans had names
+        d = {**d, "name": ""}
     if not isinstance(d, dict) or set(d) != names:
         got = sorted(d) if isinstance(d, dict) else type(d).__name__
         chk.fail("plan", f"must be a table with exactly the entries {sorted(names)}, got {got}")
@@ -1282,6 +1292,7 @@ def _plan_from_dict(d, chk: _Check) -> EnsemblePlan:
             snapshot_samples=d["snapshot_samples"],
             x0=d["x0"],
             hamming_windows=d["hamming_windows"] if "hamming_hist" in obs else None,
+            name=d["name"],
         )
     except (ValueError, TypeError, KeyError, AttributeError, OverflowError) as e:
         chk.fail("plan", str(e))
@@ -1603,3 +1614,7 @@ def read_npz(path, fmt: str, what: str) -> tuple[dict[str, np.ndarray], dict[str
             f"(edited or damaged after writing); refusing it"
         )
     return arrays, meta
+
+
+# sweep builds on the names above
+from .sweep import MAX_WORKERS, Sweep, SweepPoint, open_client, run_sweep  # noqa: E402, F401

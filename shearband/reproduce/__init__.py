@@ -28,10 +28,10 @@ from typing import Any
 
 import numpy as np
 
-from ._version import __version__
-from .config import MAX_SIDE, ModelConfig, check_whole, count_arg
-from .ensemble import EnsembleResult, atomic_write_text, load_result, output_lock, run_ensemble
-from .sweep import MAX_WORKERS
+from core import __version__
+from core.config import MAX_SIDE, ModelConfig, check_whole, count_arg
+from core.ensemble import EnsembleResult, atomic_write_text, load_result, output_lock, run_ensemble
+from core.ensemble.sweep import MAX_WORKERS
 
 PRESETS = ("quick", "paper", "tiny")
 #: Largest base seed: ``RunSpec.seed`` puts it above a key's 32-bit checksum, and the sum
@@ -263,8 +263,8 @@ def run_as_sweep(ctx: Context, specs: list[RunSpec], client=None) -> int:
     samples are tasks (on ``client``'s Dask workers, or here), each finished chunk is kept under
     ``OUT/sweep/chunks`` so an interrupted reproduction resumes where it stopped. Returns the
     number of specs run."""
-    from .ensemble import plan_ensemble
-    from .sweep import Sweep, SweepPoint, run_sweep
+    from core.ensemble import plan_ensemble
+    from core.ensemble.sweep import Sweep, SweepPoint, run_sweep
 
     todo = [s for s in specs if ctx.force or _load_cached(ctx, s) is None]
     if not todo or not ctx.run:
@@ -423,7 +423,7 @@ def _r(v, n: int = 4):
 
 
 def _plt():
-    from .plotting import _plt as plt_
+    from shear_env.plotting import pyplot as plt_
 
     return plt_()
 
@@ -910,9 +910,9 @@ Draw = Callable[[Context, list[EnsembleResult]], tuple[list[Path], dict[str, Any
 
 
 def draw_maps(ctx: Context, res: list[EnsembleResult]):
-    from ._batch import sample_seeds
-    from .model import ShearModel
-    from .plotting import density_map
+    from core.batch import sample_seeds
+    from core.model import ShearModel
+    from shear_env.plotting import density_map
 
     plt = _plt()
     r = res[0]
@@ -1874,7 +1874,7 @@ def reproduce(
     ``OUT/metrics.json``.
 
     ``durable`` (default: on for the ``paper`` preset or with a ``client``) runs all missing
-    ensembles first as one durable ``core.sweep`` (on ``client``'s Dask workers if given).
+    ensembles first as one durable ``core.ensemble.sweep`` (on ``client``'s Dask workers if given).
 
     Every argument is checked before any work starts (a ``ValueError`` naming it); ``threads``
     is at most the cores numba may use here (on a ``client``'s workers: any count >= 1). The
@@ -2062,7 +2062,7 @@ def _run(args: argparse.Namespace) -> int:
                     c = s.config
                     print(f"    {s.key}: {c.lattice} {c.ly}x{c.lx}, {s.samples} x {s.steps}")
             return 0
-        from .sweep import open_client
+        from core.ensemble.sweep import open_client
 
         resolve(args.figures)  # a bad figure name is refused before a cluster starts
         with open_client(args.cluster, args.scheduler, args.workers) as client:

@@ -1,4 +1,4 @@
-"""Figures in the paper's style (matplotlib, imported lazily; ``pip install shearband[plots]``)."""
+"""Figures of an ensemble result in the paper's style (matplotlib: ``shearband[plots]``)."""
 
 from __future__ import annotations
 
@@ -6,66 +6,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .ensemble import EnsembleResult
-
-
-def _plt():
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg", force=False)
-        import matplotlib.pyplot as plt
-    except ImportError as e:  # pragma: no cover - depends on the install
-        raise ImportError(
-            "plots need matplotlib: pip install 'shearband[plots]' (or use --no-plots)"
-        ) from e
-    return plt
-
-
-def draw_band(ax, band: np.ndarray, ly: int, periodic: bool = True, **kw) -> None:
-    """Draw a band ``ys[x]`` over an ``imshow`` of a ``(Ly, Lx)`` field, split at wrap-arounds."""
-    x = np.arange(band.size)
-    y = band.astype(float)
-    if periodic and band.size > 1:
-        jumps = np.nonzero(np.abs(np.diff(band)) > ly / 2)[0]
-        x = np.insert(x.astype(float), jumps + 1, np.nan)
-        y = np.insert(y, jumps + 1, np.nan)
-    kw = {"color": "black", "lw": 1.2} | kw
-    ax.plot(x, y, **kw)
-
-
-def density_map(
-    ax,
-    field: np.ndarray,
-    band: np.ndarray | None = None,
-    *,
-    periodic=True,
-    vmin: float = 0.6,
-    title: str | None = None,
-):
-    """The paper's Fig. 3 style: grey scale focused near 1, the current band in black."""
-    im = ax.imshow(
-        field,
-        cmap="gray",
-        vmin=vmin,
-        vmax=1.0,
-        origin="lower",
-        interpolation="nearest",
-        aspect="equal",
-    )
-    if band is not None:
-        draw_band(ax, band, field.shape[0], periodic)
-    ax.set_xlabel("x (along the band)")
-    ax.set_ylabel("y")
-    if title:
-        ax.set_title(title)
-    return im
+from core import EnsembleResult
+from shear_env.plotting import density_map, pyplot
 
 
 def _loglog(
     result: EnsembleResult, values: np.ndarray, err: np.ndarray, ylabel: str, path, extra=None
 ):
-    plt = _plt()
+    plt = pyplot()
     L = result.config.ly
     t = result.times.astype(float)
     keep = (t > 0) & np.isfinite(values) & (values > 0)
@@ -159,7 +107,7 @@ def plot_result(result: EnsembleResult, outdir: str | Path) -> list[Path]:
             )
         )
     if "snapshots" in d and d["snapshots"].shape[0] > 0:
-        plt = _plt()
+        plt = pyplot()
         snaps, bands = d["snapshots"][0], d["snapshot_bands"][0]
         times = result.meta.get("snapshot_times", [])
         n = snaps.shape[0]

@@ -1,0 +1,3 @@
+from shearband.cli import main
+
+raise SystemExit(main())
