@@ -1,30 +1,120 @@
-"""Command-line helpers shared by the trainers: argparse built from a dataclass of arguments."""
+"""The command lines of ``agents``. The trainers' (``agents.train``, ``agents.ppo``): tyro
+over the dataclass of arguments, as CleanRL does, each field's docstring its help.
+
+Flags are the field names with dashes (``--total-timesteps``); a boolean takes a value, as the
+recorded commands write it (``--progress-bar false``; true/false, yes/no, on/off or 1/0, in any
+case). An argument that tyro accepts but the trainer refuses (a ``ValueError`` before the work
+starts) is a usage error as well: its message on stderr and exit status 2.
+
+The evaluation commands (``agents.evaluate``, ``agents.plots``, ``agents.plots_v1``) are
+argparse's; they share ``add_trust_pickle`` and ``start_single_threaded``.
+"""
 
 from __future__ import annotations
 
 import argparse
-import ast
-import inspect
+import dataclasses
+import sys
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn, TypeVar
+
+import tyro
+from tyro.constructors import ConstructorRegistry, PrimitiveConstructorSpec, PrimitiveTypeInfo
+
+from shear_env.logs import configure_logging
+
+T = TypeVar("T")
+
+BOOLS = {"true": True, "yes": True, "on": True, "1": True}
+BOOLS |= {"false": False, "no": False, "off": False, "0": False}
+
+REGISTRY = ConstructorRegistry()
 
 
-def field_docs(cls: type) -> dict[str, str]:
-    """The docstring under each field of a dataclass, read from its source (as tyro does)."""
-    body = ast.parse(inspect.getsource(cls)).body[0].body
-    docs = {}
-    for prev, node in zip(body, body[1:], strict=False):
-        if (
-            isinstance(prev, ast.AnnAssign)
-            and isinstance(node, ast.Expr)
-            and isinstance(node.value, ast.Constant)
-        ):
-            docs[prev.target.id] = node.value.value
-    return docs
+def _bool(text: str) -> bool:
+    try:
+        return BOOLS[text.lower()]
+    except KeyError:
+        raise ValueError(f"expected true or false, got {text!r}") from None
 
 
-def parse_bool(s: str) -> bool:
-    """An argparse ``type=`` for true/false flags."""
-    if s.lower() in ("1", "true", "yes", "on"):
-        return True
-    if s.lower() in ("0", "false", "no", "off"):
-        return False
-    raise argparse.ArgumentTypeError(f"expected true or false, got {s!r}")
+@REGISTRY.primitive_rule
+def _bool_rule(type_info: PrimitiveTypeInfo) -> PrimitiveConstructorSpec | None:
+    """Booleans as ``--flag VALUE`` with a forgiving value (tyro's own: ``True``/``False``)."""
+    if type_info.type is not bool:
+        return None
+    return PrimitiveConstructorSpec(
+        nargs=1,
+        metavar="BOOL",
+        instance_from_str=lambda args: _bool(args[0]),
+        is_instance=lambda x: isinstance(x, bool),
+        str_from_instance=lambda b: [str(b)],
+    )
+
+
+def parse_args(cls: type[T], argv: Sequence[str] | None, prog: str, description: str) -> T:
+    """``cls`` from the command line ``argv`` (None: ``sys.argv[1:]``); tyro's usage errors
+    exit with status 2."""
+    return tyro.cli(
+        cls,
+        args=argv,
+        prog=prog,
+        description=description,
+        config=(tyro.conf.FlagConversionOff,),
+        registry=REGISTRY,
+    )
+
+
+def argv_of(args: Any) -> list[str]:
+    """The command-line arguments that give the dataclass ``args`` (the fields that differ
+    from their defaults): what a run records as its command, however it was called."""
+    out: list[str] = []
+    for f in dataclasses.fields(args):
+        value = getattr(args, f.name)
+        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
+        if value != default:
+            out.append("--" + f.name.replace("_", "-"))
+            out += [str(v) for v in value] if isinstance(value, list) else [str(value)]
+    return out
+
+
+def usage_error(prog: str, message: str) -> NoReturn:
+    """``prog: error: message`` on stderr and exit status 2, as argparse reports a bad flag."""
+    print(f"{prog}: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def main(
+    cls: type[T], work: Callable[[T], Any], argv: Sequence[str] | None, module: str, doc: str
+) -> None:
+    """``python -m module``: parse ``argv`` into ``cls`` (the first line of the module's
+    docstring ``doc`` describes it), configure logging, run ``work`` and print what it returns
+    (the run directory); a ``ValueError`` is a usage error ``module: error: ...``."""
+    args = parse_args(cls, argv, f"python -m {module}", doc.strip().splitlines()[0])
+    configure_logging()
+    try:
+        result = work(args)
+    except ValueError as e:
+        usage_error(module, str(e))
+    print(result)
+
+
+def add_trust_pickle(ap: argparse.ArgumentParser) -> None:
+    """The ``--trust-pickle`` flag of the commands that load models."""
+    ap.add_argument(
+        "--trust-pickle",
+        action="store_true",
+        help="allow Stable-Baselines3 .zip models: they are unpickled, which RUNS ANY CODE IN "
+        "THEM; only for files you trust (convert once with python -m agents.policy_io import)",
+    )
+
+
+def start_single_threaded() -> None:
+    """Configure logging, and run torch and numba on one thread each: an evaluation steps
+    small batches, where numba's spinning workers would starve torch (see ``agents.train``)."""
+    import numba
+    import torch
+
+    configure_logging()
+    torch.set_num_threads(1)
+    numba.set_num_threads(1)

@@ -44,14 +44,13 @@ import argparse
 import json
 import math
 import os
-import sys
+import warnings
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
-import torch
 
+from agents import _cli
 from agents.baselines import (
     GRID_STEP,
     HELD_OUT_START,
@@ -483,15 +482,9 @@ def main(argv: list[str] | None = None) -> None:
         default=f"{HELD_OUT_START}:{HELD_OUT_START + 100}",
         help="ShearBand-v1: the seeds A:B of each corner condition",
     )
-    ap.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="allow a Stable-Baselines3 .zip model: it is unpickled, which RUNS ANY CODE IN IT; "
-        "only for files you trust (convert once with python -m agents.policy_io import)",
-    )
+    _cli.add_trust_pickle(ap)
     args = ap.parse_args(argv)
-    torch.set_num_threads(1)
-    numba.set_num_threads(1)  # see agents.train: spinning numba workers starve torch
+    _cli.start_single_threaded()
     try:
         seeds = parse_seeds(args.seeds)
         train_seeds = parse_seeds(args.train_seeds)
@@ -499,10 +492,10 @@ def main(argv: list[str] | None = None) -> None:
         out = check_out(args.out) if args.out else None
         policy = load_policy(args.model, trust=args.trust_pickle)
         if seeds.start < HELD_OUT_START:
-            print(
-                f"warning: seeds below {HELD_OUT_START} may overlap the training or validation "
-                "seeds; held-out results need seeds >= that",
-                file=sys.stderr,
+            warnings.warn(
+                f"seeds below {HELD_OUT_START} may overlap the training or validation seeds; "
+                "held-out results need seeds >= that",
+                stacklevel=1,
             )
         if policy.env.get("id") == ENV_ID_V1:
             corner_seeds = parse_seeds(args.corner_seeds)

@@ -18,10 +18,9 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
-import torch
 
+from agents import _cli
 from agents.baselines import noop, rollout, schedule
 from agents.evaluate import check_policy
 from agents.policy_io import LoadedPolicy, load_policy, loads_strict
@@ -68,6 +67,15 @@ def load_model(path: Path, trust: bool = False) -> tuple[LoadedPolicy, dict, dic
 Loaded = tuple[LoadedPolicy, dict, dict]
 
 
+def save_figure(fig, path: Path, dpi: int = 110, tight: bool = True) -> Path:
+    """Lay ``fig`` out (``tight``: ``tight_layout``), write it to ``path`` and close it."""
+    if tight:
+        fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)
+    return path
+
+
 def learning_curves(models: list[Loaded], out: Path) -> Path:
     """Validation return vs env steps, with the baselines on the same validation seeds (a
     baseline far below the curve is named in the legend, off the scale)."""
@@ -106,11 +114,7 @@ def learning_curves(models: list[Loaded], out: Path) -> Path:
         ax.set_ylabel(f"mean return, validation seeds {lo}:{hi + 1}")
         ax.set_title(f"{_size(cfg)} lattice, task {cfg['env_kwargs'].get('task', 'stress_limit')}")
         ax.legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path = out / "rl_learning_curves.png"
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / "rl_learning_curves.png", dpi=120)
 
 
 def behaviour(model: Loaded, out: Path, seed: int | None = None) -> list[Path]:
@@ -158,10 +162,7 @@ def behaviour(model: Loaded, out: Path, seed: int | None = None) -> list[Path]:
         f"schedule {res['schedule'].returns[0]:.2f}, no-op {res['noop'].returns[0]:.2f}",
         fontsize=10,
     )
-    fig.tight_layout()
-    p1 = out / f"rl_actions_{size}.png"
-    fig.savefig(p1, dpi=110)
-    plt.close(fig)
+    p1 = save_figure(fig, out / f"rl_actions_{size}.png")
 
     periodic = ek.get("boundary", "periodic") == "periodic"
     rows = {"ppo": "PPO", "schedule": "schedule", "noop": "no-op"}
@@ -183,10 +184,7 @@ def behaviour(model: Loaded, out: Path, seed: int | None = None) -> list[Path]:
             ax.set_xlabel("x" if row == len(rows) - 1 else "")
             ax.set_ylabel("y" if col == 0 else "")
     fig.colorbar(im, ax=axes, shrink=0.6, label="density")
-    p2 = out / f"rl_density_{size}.png"
-    fig.savefig(p2, dpi=110)
-    plt.close(fig)
-    return [p1, p2]
+    return [p1, save_figure(fig, out / f"rl_density_{size}.png", tight=False)]
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -195,15 +193,9 @@ def main(argv: list[str] | None = None) -> None:
         "models", nargs="+", type=Path, help="M.safetensors with M.json and M.eval.json beside"
     )
     ap.add_argument("--out", type=Path, default=Path("docs/figures"))
-    ap.add_argument(
-        "--trust-pickle",
-        action="store_true",
-        help="allow Stable-Baselines3 .zip models: they are unpickled, which RUNS ANY CODE IN "
-        "THEM; only for files you trust",
-    )
+    _cli.add_trust_pickle(ap)
     args = ap.parse_args(argv)
-    torch.set_num_threads(1)
-    numba.set_num_threads(1)
+    _cli.start_single_threaded()
     try:
         if args.out.exists() and not args.out.is_dir():
             raise ValueError(f"--out {args.out} exists and is not a directory")

@@ -16,11 +16,11 @@ import argparse
 from pathlib import Path
 from typing import Any
 
-import numba
 import numpy as np
-import torch
 
 import agents
+from agents import _cli
+from agents.plots import save_figure
 from shear_env.plotting import pyplot
 
 NAMES = ("ppo", "greedy", "planner")
@@ -103,11 +103,7 @@ def learning_curves(models: list[Path], out: Path, runs: list[Path] = ()) -> Pat
             ax.set_ylabel("return - greedy's")
             ax.set_title("16x16 tries (see 'What was tried'): same eval seeds", fontsize=9)
         axes[-1][0].legend(fontsize=7, loc="lower right")
-    fig.tight_layout()
-    path = out / "rl_v1_learning_curves.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / "rl_v1_learning_curves.png")
 
 
 def choices(pol: Any, rep: dict, out: Path) -> Path:
@@ -129,11 +125,7 @@ def choices(pol: Any, rep: dict, out: Path) -> Path:
     size = f"{pol.env['kwargs']['ly']}x{pol.env['kwargs']['lx']}"
     fig.suptitle(f"{size}: share of {rep['ppo']['k'].shape[1]} held-out episodes choosing each "
                  "v at each step", fontsize=10)  # fmt: skip
-    fig.tight_layout()
-    path = out / f"rl_v1_choices_{size}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"rl_v1_choices_{size}.png")
 
 
 def episode(pol: Any, rep: dict, out: Path, i: int = 0) -> Path:
@@ -157,11 +149,7 @@ def episode(pol: Any, rep: dict, out: Path, i: int = 0) -> Path:
     axes[1].legend(fontsize=8)
     size = f"{pol.env['kwargs']['ly']}x{pol.env['kwargs']['lx']}"
     fig.suptitle(f"{size}: one held-out episode", fontsize=10)
-    fig.tight_layout()
-    path = out / f"rl_v1_episode_{size}.png"
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
-    return path
+    return save_figure(fig, out / f"rl_v1_episode_{size}.png")
 
 
 def v0_ppo_row(model: Path, reference_runs: dict) -> dict[str, float]:
@@ -241,13 +229,12 @@ def main(argv: list[str] | None = None) -> None:
         "(the models' .eval.json)",
     )
     args = ap.parse_args(argv)
+    _cli.start_single_threaded()
     if args.table:
         evals = [Path(str(m).replace(".safetensors", ".eval.json")) for m in args.models]
         ref = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "reference_v1.json"
         print(table(Path(args.table), evals, ref))
         return
-    torch.set_num_threads(1)
-    numba.set_num_threads(1)
     a, b = (int(x) for x in args.seeds.split(":"))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -36,11 +36,11 @@ the best model to ``STEM.*`` (how ``agents/models/ShearBand-v1_*`` were made).
 
 from __future__ import annotations
 
-import argparse
 import ast
 import csv
 import dataclasses
 import json
+import logging
 import math
 import platform
 import time
@@ -52,12 +52,11 @@ import numpy as np
 import torch
 from torch import nn
 
-from agents._cli import field_docs, parse_bool
-
 ENV_ID_V1 = "ShearBand-v1"
 N_SCALARS = 5  # steps_left / budget, stress_limit, sigma, avrho, rho_init: state[:5]
 TRAIN_SEED_STOP = 1000  # training lattices use env seeds 0 ... 999 (the standard tuning set)
 KIND = "cleanrl_ppo"
+log = logging.getLogger("agents.ppo")  # also when run as __main__
 ARCHES = ("candidates", "mlp")
 ACTIVATIONS = {"tanh": nn.Tanh, "relu": nn.ReLU}
 
@@ -155,26 +154,7 @@ class Args:
 
 
 # ---------------------------------------------------------------------------------------------
-# Command line: argparse built from the dataclass, each field's docstring as its help.
-
-
-def parse_args(argv: list[str] | None = None) -> Args:
-    docs = field_docs(Args)
-    ap = argparse.ArgumentParser(
-        prog="python -m agents.ppo",
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
-    types = {"bool": parse_bool, "int": int, "float": float, "str": str}
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        if f.default_factory is not dataclasses.MISSING:  # the list of key=value items
-            ap.add_argument(flag, nargs="*", default=[], metavar="KEY=VALUE", help=docs[f.name])
-            continue
-        kind = types[f.type]
-        meta = "BOOL" if f.type == "bool" else None
-        ap.add_argument(flag, type=kind, default=f.default, metavar=meta, help=docs[f.name])
-    return Args(**vars(ap.parse_args(argv)))
+# Argument checks (the command line is agents._cli's: tyro over Args, see main()).
 
 
 def parse_lattice(lattice: str) -> tuple[int, int]:
@@ -456,11 +436,7 @@ class ActorCritic(nn.Module):
 
     @torch.no_grad()
     def predict(
-        self,
-        observation: Any,
-        state: Any = None,
-        episode_start: Any = None,
-        deterministic: bool = True,
+        self, observation: Any, state=None, episode_start=None, deterministic: bool = True
     ) -> tuple[np.ndarray, None]:
         """SB3's ``predict``: Box actions ``(2,)`` or ``(n, 2)`` (float32) and ``None``.
 
@@ -764,6 +740,7 @@ def train(args: Args) -> Path:
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.run_root) / run_name
     run_dir.mkdir(parents=True, exist_ok=False)
+    log.info("run directory %s", run_dir)
     command = command_line(args)
     config = {
         "args": _hyperparams(args),
@@ -814,6 +791,10 @@ def train(args: Args) -> Path:
         row |= {"expert_s": round(expert_s, 3)} | evaluator(agent)
         row["train_mean_return"] = float(np.mean(ep_returns[-n:])) if ep_returns else None
         curve.append(row)
+        log.info(
+            "update %d (%d env steps, %.1f s): normalised return %.4f on the eval seeds",
+            update, steps, train_s, row["normalised_return"],
+        )  # fmt: skip
         agent.train()
         if update > 0 and row["normalised_return"] > best["normalised_return"]:
             best.update(row, state={k: v.clone() for k, v in agent.state_dict().items()})
@@ -989,29 +970,18 @@ def train(args: Args) -> Path:
         stem = Path(args.save_model)
         stem.parent.mkdir(parents=True, exist_ok=True)
         _save(stem, agent, env, meta)
+        log.info("saved %s.safetensors + .json (model: the best on the eval seeds)", stem)
     config.update(env_steps=steps, train_s=round(train_s, 3), wall_s=round(wall, 1), best=chosen)
     (run_dir / "config.json").write_text(json.dumps(config, indent=1) + "\n")
     return run_dir
 
 
-def argv_of(args: Args) -> list[str]:
-    """The command-line arguments that give ``args`` (the fields that differ from the
-    defaults): what a run records as its command, however ``train`` was called."""
-    out: list[str] = []
-    for f in dataclasses.fields(Args):
-        v = getattr(args, f.name)
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if v != default:
-            out.append("--" + f.name.replace("_", "-"))
-            out += [str(x) for x in v] if isinstance(v, list) else [str(v)]
-    return out
-
-
 def command_line(args: Args) -> str:
     """``python -m agents.ppo ...`` (paths as ``agents.policy_io.repo_path`` records them)."""
+    from agents import _cli  # tyro: not needed to load a saved policy
     from agents.policy_io import command_from_argv
 
-    return command_from_argv("agents.ppo", argv_of(args))
+    return command_from_argv("agents.ppo", _cli.argv_of(args))
 
 
 def _hyperparams(args: Args) -> dict[str, Any]:
@@ -1032,12 +1002,9 @@ def _write_curve(path: Path, curve: list[dict[str, Any]]) -> None:
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
-    try:
-        run_dir = train(args)
-    except ValueError as e:
-        raise SystemExit(f"agents.ppo: error: {e}") from None
-    print(run_dir)
+    from agents import _cli
+
+    _cli.main(Args, train, argv, "agents.ppo", __doc__)
 
 
 if __name__ == "__main__":

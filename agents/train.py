@@ -6,9 +6,9 @@
     python -m agents.train --lattice 16x16 --hp env_kwargs.task=shear_work --exp-name work
 
 Hyperparameters come from ``agents/hyperparams.yml`` (the RL Zoo's layout: keyed by env id,
-a ``default:`` entry, then one entry per lattice size ``{Ly}x{Lx}`` that overrides it) and
-``--hp key=value`` overrides (dotted keys reach nested entries, e.g.
-``policy_kwargs.net_arch.pi=[32]``). Each run writes
+a ``default: &anchor`` entry, then one entry per lattice size ``{Ly}x{Lx}`` that merges it
+with ``<<: *anchor``) and ``--hp key=value`` overrides (YAML values, dotted keys reach nested
+entries, e.g. ``policy_kwargs.net_arch.pi=[32]``; ``learning_rate='!!float 3e-4'``). Each run writes
 ``runs/agents/{env}__{exp}__{seed}__{time}/``: ``config.yaml`` (arguments, resolved
 hyperparameters, seeds, versions), ``command.txt``, ``model.zip`` (final), ``best_model.zip``
 (best on the validation seeds), ``evaluations.npz`` (the EvalCallback's log) and ``tb/``
@@ -21,18 +21,19 @@ loading it runs no code; how ``agents/models/`` was made). The run directory's `
 SB3's own pickles, for this machine: ``python -m agents.policy_io import`` converts one,
 ``export`` makes one from a model.
 
-Everything is checked before the work starts (a ValueError, or the message and exit status 1
-on the command line): the hyperparameter keys against PPO's signature and their values, the
-env's keywords, ``--total-timesteps``, ``--exp-name`` (a plain name: it names a directory),
-the seeds, threads, device and paths.
+Everything is checked before the work starts (a ValueError, or on the command line the
+message and exit status 2, as for a bad flag): the hyperparameter keys against PPO's signature
+and their values, the env's keywords, ``--total-timesteps``, ``--exp-name`` (a plain name: it
+names a directory), the seeds, threads, device and paths.
 """
 
 from __future__ import annotations
 
-import argparse
+import contextlib
 import copy
 import dataclasses
 import inspect
+import logging
 import math
 import os
 import platform
@@ -53,7 +54,7 @@ from stable_baselines3.common.utils import LinearSchedule, set_random_seed
 from stable_baselines3.common.vec_env import VecEnv, VecEnvWrapper, VecMonitor
 
 import shear_env
-from agents._cli import field_docs, parse_bool
+from agents import _cli
 from agents.baselines import HELD_OUT_START, TRAIN_SEEDS, VALIDATION_START, env_spaces
 from agents.policy_io import (
     PATH_ARGS,
@@ -67,6 +68,7 @@ from agents.policy_io import (
 )
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yml")
+log = logging.getLogger("agents.train")  # also when run as __main__
 ENV_ID_V0, ENV_ID_V1 = shear_env.ENV_ID, shear_env.ENV_ID_V1
 # The SB3 policy each env's observation takes, and the default time limit of its episodes
 # (v1's budget terminates them: no limit).
@@ -89,7 +91,7 @@ class Args:
     seed: int = 0
     """seed of PPO, torch and numpy; training lattice i starts from env seed `seed + i`"""
     total_timesteps: int | None = None
-    """env steps to train for, over all lattices (default: the hyperparameters' n_timesteps)"""
+    """env steps to train for, over all lattices; None: the hyperparameters' n_timesteps"""
     hp: list[str] = field(default_factory=list)
     """hyperparameter overrides `key=value` (YAML values, dotted keys for nested entries)"""
     hyperparams: str = str(HYPERPARAMS)
@@ -117,52 +119,6 @@ class Args:
 
 
 # ---------------------------------------------------------------------------------------------
-# Command line: argparse built from the dataclass, each field's docstring as its help.
-
-
-def parse_args(argv: list[str] | None = None) -> Args:
-    docs = field_docs(Args)
-    ap = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0], formatter_class=argparse.ArgumentDefaultsHelpFormatter
-    )
-    for f in dataclasses.fields(Args):
-        flag = "--" + f.name.replace("_", "-")
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        if f.name == "hp":
-            ap.add_argument(
-                flag, nargs="*", default=default, metavar="KEY=VALUE", help=docs[f.name]
-            )
-        elif f.type in ("bool",):
-            ap.add_argument(
-                flag, type=parse_bool, default=default, metavar="BOOL", help=docs[f.name]
-            )
-        elif f.type in ("int", "int | None"):
-            ap.add_argument(flag, type=int, default=default, help=docs[f.name])
-        else:
-            ap.add_argument(flag, type=str, default=default, help=docs[f.name])
-    return Args(**vars(ap.parse_args(argv)))
-
-
-def argv_of(args: Args) -> list[str]:
-    """The command-line arguments that give ``args`` (the fields that differ from the
-    defaults): what the run records as its command, however ``train`` was called."""
-    out: list[str] = []
-    for f in dataclasses.fields(Args):
-        default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
-        value = getattr(args, f.name)
-        if value == default:
-            continue
-        flag = "--" + f.name.replace("_", "-")
-        if f.name == "hp":
-            out += [flag, *value]
-        elif isinstance(value, bool):
-            out += [flag, str(value).lower()]
-        else:
-            out += [flag, str(value)]
-    return out
-
-
-# ---------------------------------------------------------------------------------------------
 # Hyperparameters: YAML keyed by env id and lattice size, plus overrides.
 
 
@@ -175,25 +131,11 @@ def parse_lattice(lattice: str) -> tuple[int, int]:
     return ly, lx
 
 
-def _merge(base: dict, over: dict) -> dict:
-    out = copy.deepcopy(base)
-    for k, v in over.items():
-        out[k] = _merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
-    return out
-
-
-def _value(text: str) -> Any:
-    """A YAML value, with ``3e-4`` read as a float (YAML 1.1 needs a dot for that)."""
-    try:
-        return float(text) if "e" in text.lower() and not text.isalpha() else yaml.safe_load(text)
-    except ValueError:
-        return yaml.safe_load(text)
-
-
 def load_hyperparams(
     env_id: str, lattice: str, overrides: list[str] = (), path: str | Path = HYPERPARAMS
 ) -> dict[str, Any]:
-    """``default`` merged with the lattice's entry, then ``key=value`` overrides applied."""
+    """The lattice's entry (``default`` for a size without one), then ``key=value`` overrides
+    applied, each value read as YAML (``!!float 3e-4``: YAML 1.1 reads ``3e-4`` as a string)."""
     try:
         table = yaml.safe_load(Path(path).read_text())
     except OSError as e:
@@ -204,8 +146,11 @@ def load_hyperparams(
         raise ValueError(f"{path} must map env ids to entries (default:, 16x16:, ...)")
     if env_id not in table:
         raise ValueError(f"no hyperparameters for {env_id!r} in {path}; have {sorted(table)}")
-    entry = table[env_id]
-    hp = _merge(entry.get("default", {}), entry.get(lattice, {}))
+    entry = table[env_id].get(lattice, table[env_id].get("default", {}))
+    if not isinstance(entry, dict):
+        raise ValueError(f"{path}: {env_id}'s entry for {lattice} must be a mapping")
+    # a deep copy: YAML aliases share their mappings, and the overrides below write into them
+    hp = copy.deepcopy(entry)
     for item in overrides:
         key, sep, text = item.partition("=")
         if not sep:
@@ -219,7 +164,7 @@ def load_hyperparams(
             if not isinstance(node, dict):
                 raise ValueError(f"--hp {item!r}: {p!r} is not a mapping, it has no entries")
         try:
-            node[leaf] = _value(text)
+            node[leaf] = yaml.safe_load(text)
         except yaml.YAMLError as e:
             raise ValueError(f"--hp {item!r}: the value is not valid YAML: {e}") from None
     return hp
@@ -389,7 +334,11 @@ def check_hyperparams(
             )
         ok, what = _env_check(env_id, key) or HP_CHECKS[key]
         if not ok(value):
-            raise ValueError(f"hyperparameter {key} must be {what}, got {value!r}")
+            hint = ""
+            with contextlib.suppress(ValueError, TypeError):
+                if isinstance(value, str) and math.isfinite(float(value)):
+                    hint = f" (YAML 1.1 reads {value} as a string: write !!float {value})"
+            raise ValueError(f"hyperparameter {key} must be {what}, got {value!r}{hint}")
     obs_space, act_space = env_spaces_of(env_id, env_kwargs)
     pk = model_kwargs(hp, env_kwargs, env_id)
     check_buildable("sb3_actor_critic", pk, obs_space, act_space)
@@ -564,13 +513,14 @@ def train(args: Args) -> Path:
     for key in PATH_ARGS:
         if args_record[key] is not None:
             args_record[key] = repo_path(args_record[key])
-    command = command_from_argv("agents.train", argv_of(args))
+    command = command_from_argv("agents.train", _cli.argv_of(args))
     if args.save_model:  # the model's record must be storable before the work starts
         check_meta(meta_from_train_config({"args": args_record, "command": command}))
 
     run_name = f"{args.env_id}__{args.exp_name}__{args.seed}__{int(time.time())}"
     run_dir = Path(args.run_root) / run_name
     run_dir.mkdir(parents=True, exist_ok=False)
+    log.info("run directory %s", run_dir)
 
     # Seeding: Python's, numpy's global and torch's generators (set_random_seed seeds all three;
     # PPO seeds them again, and its action space, from the same seed), deterministic torch
@@ -668,16 +618,12 @@ def train(args: Args) -> Path:
             model.action_space,
             meta,
         )
+        log.info("saved %s.safetensors + .json (model: %s)", args.save_model, chosen)
     return run_dir
 
 
 def main(argv: list[str] | None = None) -> None:
-    args = parse_args(argv)
-    try:
-        run_dir = train(args)
-    except ValueError as e:
-        raise SystemExit(f"agents.train: {e}") from None
-    print(run_dir)
+    _cli.main(Args, train, argv, "agents.train", __doc__)
 
 
 if __name__ == "__main__":

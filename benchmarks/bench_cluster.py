@@ -17,8 +17,8 @@ import time
 from pathlib import Path
 
 import core
-from core.ensemble import _Runner
-from core.ensemble.sweep import open_client
+from core.ensemble import open_client
+from core.ensemble.runner import BatchRun, _Runner
 
 
 def _cpu() -> str:
@@ -75,7 +75,7 @@ def main() -> None:
             )
         plan = core.plan_ensemble(cfg_c, steps_c, samples_c, 0)
         r = _Runner(plan, samples_c, "bench", Path(d) / "one.npz", 1.0)
-        r.current = core.ensemble.BatchRun(plan, 0, samples_c)
+        r.current = BatchRun(plan, 0, samples_c)
         write = _best(r.save_checkpoint, 5)
         size = (Path(d) / "one.npz").stat().st_size
     print(f"checkpoints: {Lc}x{Lc} site, {steps_c} steps, {samples_c} samples")

@@ -271,7 +271,10 @@ def step_anatomy(L: int, rounds: int, min_time: float) -> dict:
     u = model.rng.random((1, 1, L))
     ab = model._ab
     args = (st.fields, st.bands, st.prevs, st.costs, st.totals, st.ts, st.hams, u, ab)
-    if hasattr(K, "advance_unrecorded"):  # the lean kernel advance uses without a Recording
+    if hasattr(st, "lattices"):  # the kernels take the state as one tuple
+        kname, kernel = "advance_unrecorded", K.advance_unrecorded
+        args = (st.lattices, u, ab, st.params)
+    elif hasattr(K, "advance_unrecorded"):  # the lean kernel advance uses without a Recording
         kname, kernel = "advance_unrecorded", K.advance_unrecorded
         args += (st.params, st.bp, st.acc)
     elif hasattr(st, "params"):

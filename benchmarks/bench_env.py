@@ -23,6 +23,7 @@ env-step is one lattice advanced by one step.
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import platform
@@ -76,16 +77,20 @@ def measure(cases: dict, min_time: float, rounds: int) -> dict[str, dict]:
     }
 
 
-def single_env(make):
-    env = make()
+def cycled_actions(env, count: int):
+    """Reset ``env`` with seed 0 and return a function giving ``count`` sampled actions in
+    turn (sampled up front: the timing is the env's, not the sampler's)."""
     env.reset(seed=0)
     env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(1024)]
-    k = [0]
+    return itertools.cycle([env.action_space.sample() for _ in range(count)]).__next__
+
+
+def single_env(make):
+    env = make()
+    action = cycled_actions(env, 1024)
 
     def step():
-        k[0] = (k[0] + 1) & 1023
-        _, _, term, trunc, _ = env.step(actions[k[0]])
+        _, _, term, trunc, _ = env.step(action())
         if term or trunc:
             env.reset()
 
@@ -93,16 +98,8 @@ def single_env(make):
 
 
 def vector_env(env, n):
-    env.reset(seed=0)
-    env.action_space.seed(0)
-    actions = [env.action_space.sample() for _ in range(8)]
-    k = [0]
-
-    def step():
-        k[0] = (k[0] + 1) & 7
-        env.step(actions[k[0]])
-
-    return step, n
+    action = cycled_actions(env, 8)
+    return (lambda: env.step(action())), n
 
 
 def sb3_env(n):

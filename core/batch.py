@@ -70,25 +70,13 @@ class Recording:
         nw = max(self.win_edges.size - 1, 0)
         self.hist = np.zeros((n, nw, lx + 1) if nw else (0, 0, 0), np.int64)
 
+        # the kernels' argument: the buffers in ``core.kernels.RECORDING`` order (updated in
+        # place, never replaced)
+        self.buffers = tuple(getattr(self, k) for k in K.RECORDING)
+
     @classmethod
     def none(cls, n: int, config: ModelConfig) -> Recording:
         return cls(n, config)
-
-    def args(self) -> tuple:
-        return (
-            self.act,
-            self.rec_times,
-            self.rec_ptr,
-            self.rec_scalars,
-            self.rec_act,
-            self.snap_times,
-            self.snap_ptr,
-            self.snap_fields,
-            self.snap_bands,
-            self.win_edges,
-            self.win_ptr,
-            self.hist,
-        )
 
 
 class BatchState:
@@ -104,6 +92,7 @@ class BatchState:
         lx, ly = config.lx, config.ly
         self.dtype = np.dtype(config.dtype)
         self.levels = config.levels
+        self.inv = 1.0 / self.levels if self.levels else 1.0  # grid units to densities
         self.fields = np.zeros((n, lx, ly), self.dtype)
         self.bands = np.zeros((n, lx), np.int64)
         self.prevs = np.zeros((n, lx), np.int64)
@@ -129,6 +118,9 @@ class BatchState:
         self.params[K.P_WINDOW] = config.window
         self.params[K.P_EXACT_EVERY] = config.exact_every
         self._none = Recording.none(n, config)
+        # the kernels' argument: the arrays above in ``core.kernels.LATTICES`` order (updated in
+        # place, never replaced)
+        self.lattices = tuple(getattr(self, k) for k in K.LATTICES)
 
     def draw(self, u: np.ndarray, a: float, b: float) -> np.ndarray:
         """Values of ``U[a, b]`` in the field's dtype from uniforms ``u`` in [0, 1).
@@ -196,21 +188,7 @@ class BatchState:
         ``ranges()``, shape ``(n, 1, 2)`` (one per sample) or ``(n, nsteps, 2)`` (per step).
         """
         if rec is None and not (parallel and self.n > 1):
-            K.advance_unrecorded(
-                nsteps,
-                self.fields,
-                self.bands,
-                self.prevs,
-                self.costs,
-                self.totals,
-                self.ts,
-                self.hams,
-                u,
-                ab,
-                self.params,
-                self.bp,
-                self.acc,
-            )
+            K.advance_unrecorded(nsteps, self.lattices, u, ab, self.params)
             return
         kernel = K.advance_parallel if parallel and self.n > 1 else K.advance_serial
         rec = self._none if rec is None else rec
@@ -219,35 +197,21 @@ class BatchState:
             params = params.copy()
             params[K.P_X0] = rec.x0
             params[K.P_WIDTH] = rec.want_width
-        kernel(
-            nsteps,
-            self.fields,
-            self.bands,
-            self.prevs,
-            self.costs,
-            self.totals,
-            self.ts,
-            self.hams,
-            u,
-            ab,
-            params,
-            self.bp,
-            self.acc,
-            *rec.args(),
-        )
+        kernel(nsteps, self.lattices, u, ab, params, rec.buffers)
 
     def avrho(self, i: int) -> float:
         """Mean density off the current band (NaN when every element is on it, ``Ly = 1``)."""
         n_free = self.config.n_elements - self.config.lx
-        if n_free == 0:
-            return float("nan")
-        v = (self.totals[i, 0] + self.totals[i, 1] - self.costs[i]) / n_free
-        v = v / self.levels if self.levels else v
-        return float(min(max(v, 0.0), 1.0))  # the compensated sum can overshoot 1 by an ulp
+        t = self.totals[i]
+        return float(K.avrho_of(t[0], t[1], self.costs[i], n_free, self.inv))
 
     def band_density(self, i: int) -> float:
-        v = float(self.costs[i]) / self.config.lx
-        return v / self.levels if self.levels else v
+        """Mean density on the current band."""
+        return float(K.band_density_of(self.costs[i], self.config.lx, self.inv))
+
+    def hamming(self, i: int) -> float:
+        """Fraction of columns whose row changed in the last step (NaN at t = 0)."""
+        return float(K.hamming_of(self.hams[i], self.config.lx))
 
     def public_field(self, i: int) -> np.ndarray:
         """Sample ``i``'s densities in ``config.shape``: a read-only view for float dtypes, a

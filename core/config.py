@@ -16,10 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from .tuning import MEMORY_CHECK_FROM
+
 LATTICES = ("site", "tilted", "hierarchical")
 BOUNDARIES = ("periodic", "open")
 DTYPES = ("float64", "float32", "uint16", "uint32")
 SEARCHES = ("exact", "window")
+#: The ``ModelConfig`` fields that take one of a few names, and those names.
+CHOICES = {"lattice": LATTICES, "boundary": BOUNDARIES, "dtype": DTYPES, "search": SEARCHES}
 
 #: Largest ``lx``, ``ly`` and ``window``: rows and columns fit an int32, and a band's integer
 #: sum (``lx`` values below ``2**32``) fits the int64 accumulator of every quantised dtype.
@@ -180,7 +184,18 @@ def format_bytes(n: float) -> str:
     return f"{n:.1f} PiB"  # pragma: no cover
 
 
-_CHECK_FROM = 64 << 20  # smaller needs skip reading /proc (a failed allocation still says so)
+def check_keys(d, allowed, what: str, kind: str = "key") -> None:
+    """A ValueError unless ``d`` is a dict whose keys are all in ``allowed``; ``what`` names
+    the table (``"ModelConfig"``), ``kind`` its entries (``"field"``)."""
+    if not isinstance(d, dict):
+        raise ValueError(
+            f"a {what} must be a dict (table) of its {kind}s, got {type(d).__name__} {d!r}"
+        )
+    unknown = set(d) - set(allowed)
+    if unknown:
+        raise ValueError(
+            f"unknown {what} {kind}(s) {sorted(map(str, unknown))}; allowed: {sorted(allowed)}"
+        )
 
 
 def check_memory(nbytes: int, what: str, hint: str, available: int | None = None) -> None:
@@ -188,7 +203,7 @@ def check_memory(nbytes: int, what: str, hint: str, available: int | None = None
     needs more than the available memory (``available_memory()`` unless given; unknown:
     no check; below 64 MiB: no check either, a failed allocation still says so). ``hint``
     says what to reduce."""
-    if available is None and nbytes < _CHECK_FROM:
+    if available is None and nbytes < MEMORY_CHECK_FROM:
         return
     avail = available_memory() if available is None else available
     if avail is not None and nbytes > avail:
@@ -359,15 +374,7 @@ class ModelConfig:
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> ModelConfig:
         """The config of ``to_dict`` (e.g. read back from JSON), validated again."""
-        fields = {f.name for f in dataclasses.fields(cls)}
-        if not isinstance(d, dict):
-            raise ValueError(f"a ModelConfig must be a dict of its fields, got {d!r}")
-        unknown = set(d) - fields
-        if unknown:
-            raise ValueError(
-                f"unknown ModelConfig field(s) {sorted(map(str, unknown))}; allowed: "
-                f"{sorted(fields)}"
-            )
+        check_keys(d, {f.name for f in dataclasses.fields(cls)}, "ModelConfig", "field")
         d = dict(d)
         if isinstance(d.get("refresh"), list):  # JSON has no tuples
             d["refresh"] = tuple(d["refresh"])

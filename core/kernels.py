@@ -29,6 +29,14 @@ N_REC_SCALARS = 4
 
 
 @njit(cache=True, inline="always")
+def not_a_predecessor(stencil, odd, d):
+    """Whether row ``y + d`` of column ``x - 1`` does NOT lead to cell ``(x, y)``, ``odd = (x + y)
+    & 1``: the site stencil takes ``d`` in {-1, 0, 1}; on the tilted lattice a cell with ``x +
+    y`` odd is reached from rows {y, y + 1}, an even one from {y - 1, y}."""
+    return stencil == TILTED and ((odd and d == -1) or (not odd and d == 1))
+
+
+@njit(cache=True, inline="always")
 def _best_pred(prev, x, y, ly, stencil, periodic):
     """Best predecessor of cell ``(x, y)`` in column ``x - 1``: (value, offset).
 
@@ -39,12 +47,8 @@ def _best_pred(prev, x, y, ly, stencil, periodic):
     best_off = 0
     odd = (x + y) & 1
     for d in range(-1, 2):
-        if stencil == TILTED:
-            # Receiving cell with (x + y) odd is reached from rows {y, y+1}; even from {y-1, y}.
-            if odd and d == -1:
-                continue
-            if (not odd) and d == 1:
-                continue
+        if not_a_predecessor(stencil, odd, d):
+            continue
         r = y + d
         if r < 0 or r >= ly:
             if not periodic:
@@ -76,12 +80,7 @@ def dp_band(field, stencil, periodic, bp, acc, band):
     for x in range(1, lx):
         col = field[x]
         b = bp[x]
-        if x & 1:
-            prev = a0
-            cur = a1
-        else:
-            prev = a1
-            cur = a0
+        prev, cur = (a0, a1) if x & 1 else (a1, a0)  # the two columns' buffers, in turn
         if ly <= 2:
             for y in range(ly):
                 m, k = _best_pred(prev, x, y, ly, stencil, periodic)
@@ -260,6 +259,36 @@ def avrho_of(total, comp, cost, n_free, inv):
     return v
 
 
+@njit(cache=True, inline="always")
+def band_density_of(cost, lx, inv):
+    """The band's mean density from its sum ``cost`` (grid units times ``inv = 1 / levels``)."""
+    return cost / lx * inv
+
+
+@njit(cache=True, inline="always")
+def hamming_of(d, lx):
+    """The normalised Hamming distance ``d / Lx`` of the last step; NaN when undefined (``d <
+    0``, at t = 0)."""
+    return d / lx if d >= 0 else np.nan
+
+
+# The order of the arrays in the two tuples every advance kernel takes (see ``advance_one``).
+LATTICES = ("fields", "bands", "prevs", "costs", "totals", "ts", "hams", "bp", "acc")
+RECORDING = (
+    "act",
+    "rec_times",
+    "rec_ptr",
+    "rec_scalars",
+    "rec_act",
+    "snap_times",
+    "snap_ptr",
+    "snap_fields",
+    "snap_bands",
+    "win_edges",
+    "win_ptr",
+    "hist",
+)
+
 # Layout of the int64 ``params`` vector every advance kernel takes.
 P_STENCIL, P_PERIODIC, P_LEVELS, P_SEARCH, P_WINDOW, P_EXACT_EVERY, P_X0, P_WIDTH = range(8)
 N_PARAMS = 8
@@ -304,12 +333,7 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
         bp[0, o] = 0
     for x in range(1, lx):
         base = center[x] - w
-        if x & 1:
-            prev = a0
-            cur = a1
-        else:
-            prev = a1
-            cur = a0
+        prev, cur = (a0, a1) if x & 1 else (a1, a0)  # the two columns' buffers, in turn
         # the tube moves by dc in {-1, 0, 1} rows (its centre is a band): row r + d of the
         # previous column sits at offset o + d - dc there, no modular arithmetic per cell
         dc = _wrap(base - base_prev + ly, ly) if periodic else base - base_prev
@@ -322,16 +346,13 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
                     bp[x, o] = -128
                     continue
                 r = _wrap(r, ly)
+            odd = (x + r) & 1
             best_row = -1
             best_val = prev[0]
             best_d = 0
-            odd = (x + r) & 1
             for d in range(-1, 2):
-                if stencil == TILTED:
-                    if odd and d == -1:
-                        continue
-                    if (not odd) and d == 1:
-                        continue
+                if not_a_predecessor(stencil, odd, d):
+                    continue
                 op = o + d + dc  # (rr - base_prev) mod ly, for a tube that may wrap onto itself
                 if op < 0:
                     op += ly
@@ -380,41 +401,46 @@ def dp_tube(field, stencil, periodic, bp, acc, band, center, w):
 
 
 @njit(cache=True)
-def _advance_one(
-    i,
-    nsteps,
-    fields,
-    bands,
-    prevs,
-    costs,
-    totals,
-    ts,
-    hams,
-    u,
-    ab,
-    params,
-    bp,
-    acc,
-    act,
-    rec_times,
-    rec_ptr,
-    rec_scalars,
-    rec_act,
-    snap_times,
-    snap_ptr,
-    snap_fields,
-    snap_bands,
-    win_edges,
-    win_ptr,
-    hist,
-):
+def advance_one(i, nsteps, lattices, u, ab, params, rec):
     """Advance sample ``i`` by ``nsteps`` steps; record observables at the requested times.
 
     Each iteration first records what time ``t`` asks for (idempotent, pointer-guarded, so the
     final time can be recorded too), then refreshes the band ``P*_t`` and finds ``P*_{t+1}``.
     Disabled observables are passed as empty arrays. Integer fields (``levels > 0``) hold
     ``k`` for the density ``k / levels``; ``ab`` then holds the grid range ``(ka, kb)``.
+
+    Parameters
+    ----------
+    i : int
+        The lattice (row of every array) to advance.
+    nsteps : int
+        Steps to take; the observables of the final time are recorded too.
+    lattices : tuple
+        The state of the batch, ``LATTICES`` in order (``BatchState.lattices``): ``fields``
+        ``(n, Lx, Ly)`` in the field's dtype, ``bands`` and ``prevs`` ``(n, Lx)`` int64 (the
+        current and previous band), ``costs`` ``(n,)`` float64 (band sums), ``totals``
+        ``(n, 2)`` float64 (compensated field sums), ``ts`` ``(n,)`` int64 (times), ``hams``
+        ``(n,)`` int64 (last Hamming distance, -1 at t = 0), ``bp`` ``(n, Lx, Ly)`` int8
+        (back-pointers) and ``acc`` ``(n, 2, m)`` (the search's accumulators). Updated.
+    u : ndarray, float64, shape (n, >= nsteps, Lx)
+        Uniforms in [0, 1) of the refreshes, step ``k`` of lattice ``i`` in ``u[i, k]``.
+    ab : ndarray, float64, shape (n, 1, 2) or (n, nsteps, 2)
+        Refresh ranges ``(a, b)``, one per lattice or one per lattice and step.
+    params : ndarray, int64, shape (N_PARAMS,)
+        ``P_STENCIL`` ... ``P_WIDTH``: the lattice, boundary, quantisation and search.
+    rec : tuple
+        The recording buffers, ``RECORDING`` in order (``Recording.buffers``): ``act``
+        ``(n, Ly)`` int64 (rows the band crossed column ``x0`` in), ``rec_times`` ``(T,)``,
+        ``rec_ptr`` ``(n,)``, ``rec_scalars`` ``(n, T, N_REC_SCALARS)`` float64, ``rec_act``
+        ``(n, T, Ly)``, ``snap_times`` ``(S,)``, ``snap_ptr`` ``(n,)``, ``snap_fields``
+        ``(n, S, Lx, Ly)`` float64, ``snap_bands`` ``(n, S, Lx)``, ``win_edges`` ``(W,)``,
+        ``win_ptr`` ``(n,)`` and ``hist`` ``(n, W - 1, Lx + 1)`` int64. A disabled
+        observable is an empty array. Updated.
     """
+    fields, bands, prevs, costs, totals, ts, hams, bp, acc = lattices
+    act, rec_times, rec_ptr, rec_scalars, rec_act = rec[0], rec[1], rec[2], rec[3], rec[4]
+    snap_times, snap_ptr, snap_fields, snap_bands = rec[5], rec[6], rec[7], rec[8]
+    win_edges, win_ptr, hist = rec[9], rec[10], rec[11]
     stencil = params[P_STENCIL]
     periodic = params[P_PERIODIC] != 0
     levels = params[P_LEVELS]
@@ -439,8 +465,8 @@ def _advance_one(
             rec_scalars[i, rp, REC_AVRHO] = avrho_of(
                 totals[i, 0], totals[i, 1], costs[i], n_free, inv
             )
-            rec_scalars[i, rp, REC_BAND_DENSITY] = costs[i] / lx * inv
-            rec_scalars[i, rp, REC_HAMMING] = hams[i] / lx if hams[i] >= 0 else np.nan
+            rec_scalars[i, rp, REC_BAND_DENSITY] = band_density_of(costs[i], lx, inv)
+            rec_scalars[i, rp, REC_HAMMING] = hamming_of(hams[i], lx)
             if want_width:
                 rec_scalars[i, rp, REC_WIDTH] = band_width(band, ly, periodic)
             if rec_act.shape[0] > 0:
@@ -509,163 +535,59 @@ def _advance_one(
 
 
 @njit(cache=True, parallel=True)
-def advance_parallel(
-    nsteps,
-    fields,
-    bands,
-    prevs,
-    costs,
-    totals,
-    ts,
-    hams,
-    u,
-    ab,
-    params,
-    bp,
-    acc,
-    act,
-    rec_times,
-    rec_ptr,
-    rec_scalars,
-    rec_act,
-    snap_times,
-    snap_ptr,
-    snap_fields,
-    snap_bands,
-    win_edges,
-    win_ptr,
-    hist,
-):
-    """``_advance_one`` for every sample, samples spread over the cores."""
-    for i in prange(fields.shape[0]):
-        _advance_one(
-            i,
-            nsteps,
-            fields,
-            bands,
-            prevs,
-            costs,
-            totals,
-            ts,
-            hams,
-            u,
-            ab,
-            params,
-            bp,
-            acc,
-            act,
-            rec_times,
-            rec_ptr,
-            rec_scalars,
-            rec_act,
-            snap_times,
-            snap_ptr,
-            snap_fields,
-            snap_bands,
-            win_edges,
-            win_ptr,
-            hist,
-        )
+def advance_parallel(nsteps, lattices, u, ab, params, rec):
+    """``advance_one`` (see there for the arguments) for every lattice, spread over the cores."""
+    for i in prange(lattices[0].shape[0]):
+        advance_one(i, nsteps, lattices, u, ab, params, rec)
 
 
 @njit(cache=True)
-def advance_serial(
-    nsteps,
-    fields,
-    bands,
-    prevs,
-    costs,
-    totals,
-    ts,
-    hams,
-    u,
-    ab,
-    params,
-    bp,
-    acc,
-    act,
-    rec_times,
-    rec_ptr,
-    rec_scalars,
-    rec_act,
-    snap_times,
-    snap_ptr,
-    snap_fields,
-    snap_bands,
-    win_edges,
-    win_ptr,
-    hist,
-):
-    """``_advance_one`` for every sample on the calling thread (no thread start-up cost)."""
-    for i in range(fields.shape[0]):
-        _advance_one(
-            i,
-            nsteps,
-            fields,
-            bands,
-            prevs,
-            costs,
-            totals,
-            ts,
-            hams,
-            u,
-            ab,
-            params,
-            bp,
-            acc,
-            act,
-            rec_times,
-            rec_ptr,
-            rec_scalars,
-            rec_act,
-            snap_times,
-            snap_ptr,
-            snap_fields,
-            snap_bands,
-            win_edges,
-            win_ptr,
-            hist,
-        )
+def advance_serial(nsteps, lattices, u, ab, params, rec):
+    """``advance_one`` for every lattice on the calling thread (no thread start-up cost)."""
+    for i in range(lattices[0].shape[0]):
+        advance_one(i, nsteps, lattices, u, ab, params, rec)
 
 
 @njit(cache=True)
-def advance_unrecorded(
-    nsteps, fields, bands, prevs, costs, totals, ts, hams, u, ab, params, bp, acc
-):
-    """``advance_serial`` without observables: half the arguments to unbox per call, which is
-    most of the Python-side cost of one small step (``ShearModel.step``, single envs)."""
+def no_recording(n):
+    """Recording buffers that record nothing (every observable disabled) for ``n`` lattices."""
     e1 = np.zeros((0,), np.int64)
     e2 = np.zeros((0, 0), np.int64)
     e3 = np.zeros((0, 0, 0), np.int64)
     rs = np.zeros((0, 0, N_REC_SCALARS))
     sf = np.zeros((0, 0, 0, 0))
-    ptr = np.zeros(fields.shape[0], np.int64)
-    for i in range(fields.shape[0]):
-        _advance_one(
-            i,
-            nsteps,
-            fields,
-            bands,
-            prevs,
-            costs,
-            totals,
-            ts,
-            hams,
-            u,
-            ab,
-            params,
-            bp,
-            acc,
-            e2,
-            e1,
-            ptr,
-            rs,
-            e3,
-            e1,
-            ptr,
-            sf,
-            e3,
-            e1,
-            ptr,
-            e3,
-        )
+    ptr = np.zeros(n, np.int64)
+    return (e2, e1, ptr, rs, e3, e1, ptr, sf, e3, e1, ptr, e3)
+
+
+@njit(cache=True)
+def advance_unrecorded(nsteps, lattices, u, ab, params):
+    """``advance_serial`` without observables: fewer arguments to unbox per call, which is
+    most of the Python-side cost of one small step (``ShearModel.step``, single envs)."""
+    rec = no_recording(lattices[0].shape[0])
+    for i in range(lattices[0].shape[0]):
+        advance_one(i, nsteps, lattices, u, ab, params, rec)
+
+
+def drop_stale_caches(kernels, sources, tag: str) -> None:
+    """Numba's on-disk cache of a kernel is keyed by the kernel's own file, but a kernel
+    compiles the njit functions it calls into itself. For kernels that call functions of other
+    files (``sources``): when one of those files changes, empty the kernels' cache index (once;
+    a stamp named after ``tag`` is kept next to the cache) so that they are compiled afresh.
+    Call it at import, after the kernels are defined."""
+    import hashlib
+    from pathlib import Path
+
+    try:
+        h = hashlib.sha256()
+        for src in sources:
+            h.update(Path(src).read_bytes())
+        stamp = h.hexdigest()
+        path = Path(kernels[0]._cache._cache_path) / f"{tag}.sources.sha256"
+        if path.is_file() and path.read_text() == stamp:
+            return
+        for k in kernels:
+            k._cache.flush()
+        path.write_text(stamp)
+    except (OSError, AttributeError):  # no cache folder, or another numba: compile as usual
+        return

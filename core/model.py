@@ -19,6 +19,7 @@ from .config import (
     check_whole,
     format_bytes,
 )
+from .tuning import UNIFORMS_PER_RUN_BLOCK
 
 
 def check_density_array(rho, name: str = "rho", ndim: int = 2) -> np.ndarray:
@@ -113,11 +114,6 @@ def _minimal_hier_band(rho) -> tuple[np.ndarray, float]:
     return band, _warn_if_overflow(K.band_sum(flat, band, 1, True))
 
 
-def _unit(v: float) -> float:
-    """``v`` clamped to [0, 1] (NaN stays NaN), as ``core.kernels.avrho_of`` records it."""
-    return min(max(v, 0.0), 1.0)
-
-
 class StepRecord(NamedTuple):
     """Observables of one step, describing the band *before* its refresh."""
 
@@ -181,18 +177,19 @@ class ShearModel:
 
     @property
     def band_density(self) -> float:
+        """The mean density on the current band."""
         return self._state.band_density(0)
 
     @property
     def avrho(self) -> float:
-        """The mean density off the band, clamped to [0, 1] as the recorded one (the
+        """The mean density off the band (``core.kernels.avrho_of``: clamped to [0, 1], as the
         compensated sum's last rounding reads 1.0000000000000002 on a field of ones)."""
-        return _unit(self._state.avrho(0))
+        return self._state.avrho(0)
 
     @property
     def hamming(self) -> float:
-        h = self._state.hams[0]
-        return float(h) / self.config.lx if h >= 0 else float("nan")
+        """The fraction of columns whose band row changed in the last step (NaN at t = 0)."""
+        return self._state.hamming(0)
 
     # --- dynamics ----------------------------------------------------------------------------
     def _ranges(self, refresh) -> np.ndarray:
@@ -204,13 +201,8 @@ class ShearModel:
         """One time step; ``refresh=(a, b)`` overrides the config's range for this step only."""
         ab = self._ranges(refresh)
         s = self._state
-        h = s.hams[0]
         record = StepRecord(
-            int(s.ts[0]),
-            s.bands[0].copy(),
-            s.band_density(0),
-            _unit(s.avrho(0)),
-            h / self.config.lx if h >= 0 else float("nan"),
+            int(s.ts[0]), s.bands[0].copy(), s.band_density(0), s.avrho(0), s.hamming(0)
         )
         u = self.rng.random((1, 1, self.config.lx))
         self._state.advance(1, u, ab, parallel=False)
@@ -227,7 +219,7 @@ class ShearModel:
                 f"t + nsteps must be <= 2**62 (the int64 clock), got t={self.t}, nsteps={left}"
             )
         ab = self._ranges(refresh)
-        block = max(1, (1 << 18) // self.config.lx)
+        block = max(1, UNIFORMS_PER_RUN_BLOCK // self.config.lx)
         while left:
             k = min(left, block)
             self._state.advance(k, self.rng.random((1, k, self.config.lx)), ab, parallel=False)

@@ -14,15 +14,10 @@ import time
 import numpy as np
 
 from core.batch import BatchState
+from core.tuning import ENV_BUFFER_DOUBLES, ENV_PARALLEL_OBSERVE
 
 from . import _kernels as KK
 from .params import EnvParams, not_finite_error
-
-# Each sub-env's generator is asked for this many doubles at a time (whole rows of Lx): a
-# generator call costs about 1 us plus 3 ns a double.
-_BUFFER_DOUBLES = 2048
-# From this many lattices on, observations are written by both cores (thread start-up ~5 us).
-_PARALLEL_OBSERVE = 64
 
 BAND_RGB = (230, 40, 40)
 
@@ -108,9 +103,9 @@ class _Engine:
         self.ab = self.state.ranges(params.model.refresh)  # (n, 1, 2); fixed in "paper" mode
         self._mode = KK.ENDPOINTS if params.action_mode == "endpoints" else KK.CENTER_WIDTH
         if params.task == "stress_limit":
-            self._task = (KK.STRESS_LIMIT, params.stress_limit, params.stress_penalty)
+            self._task = (KK.STRESS_LIMIT, float(params.stress_limit), float(params.stress_penalty))
         else:
-            self._task = (KK.SHEAR_WORK, 0.0, params.work_cost)
+            self._task = (KK.SHEAR_WORK, 0.0, float(params.work_cost))
         self._off = np.zeros(n, np.float64)  # mass off each band at the last observe()
         self._no_rewards = np.zeros(0, np.float64)
         # ShearBand-v1's stochastic_refresh: narrower action ranges are widened to this width
@@ -147,12 +142,9 @@ class _Engine:
         obs = np.empty((n, self.params.n_channels, self.ly, self.lx), np.float32)
         r = np.empty(n, np.float64) if rewards else self._no_rewards
         bd, av, hm = np.empty(n), np.empty(n), np.empty(n)
-        task, limit, weight = self._task
-        par = self.parallel and n >= _PARALLEL_OBSERVE
-        (KK.observe_parallel if par else KK.observe_serial)(
-            s.fields, s.bands, s.costs, s.totals, s.hams, self.levels, task, limit, weight,
-            self._off, r, bd, av, hm, obs,
-        )  # fmt: skip
+        par = self.parallel and n >= ENV_PARALLEL_OBSERVE
+        kernel = KK.observe_parallel if par else KK.observe_serial
+        kernel(s.lattices, self.levels, self._task, (self._off, r, bd, av, hm, obs))
         if rewards and record:
             self.record_step()
         stats = {"t": s.ts.copy(), "band": s.bands.copy(), "band_density": bd, "avrho": av}
@@ -200,7 +192,7 @@ class _UniformStreams:
     def __init__(self, n: int, lx: int) -> None:
         self.n = n
         self.lx = lx
-        self.rows = max(1, _BUFFER_DOUBLES // lx)
+        self.rows = max(1, ENV_BUFFER_DOUBLES // lx)
         self.buf = np.zeros((n, self.rows, lx), np.float64)
         self.ptr = np.full(n, self.rows, np.int64)  # next unread row; == rows: empty
         self.gens: list[np.random.Generator | None] = [None] * n

@@ -3,13 +3,15 @@ rewards and info, for all N lattices in one call each (plain arrays in, ``out`` 
 
 One implementation serves the single env (N = 1) and the vector env, so both compute the same
 numbers bit for bit; the arithmetic follows ``core.batch.BatchState`` (``avrho``,
-``band_density``) operation by operation.
+``band_density``) through the core's own helpers (``core.kernels.avrho_of``, ...).
 """
 
 from __future__ import annotations
 
 import numpy as np
 from numba import njit, prange
+
+from core import kernels as K
 
 CENTER_WIDTH, ENDPOINTS = 0, 1
 STRESS_LIMIT, SHEAR_WORK = 0, 1
@@ -43,29 +45,33 @@ def map_actions(x, mode, out):
 
 
 @njit(cache=True, inline="always")
-def _observe_one(
-    i, fields, bands, costs, totals, hams, levels, task, limit, weight,
-    off, rewards, band_density, avrho, hamming, obs,
-):  # fmt: skip
+def reward_of(new, off, bd, lx, inv, task, limit, weight):
+    """The step's reward from the mass off the band now (``new``) and at the last observation
+    (``off``), both in grid units times ``inv``, and the new band density ``bd``.
+
+    The compaction is ``c = (new - off) / Lx`` in densities; ``STRESS_LIMIT``: ``c - weight *
+    max(0, bd - limit)``; ``SHEAR_WORK``: ``c - weight * bd``.
+    """
+    c = (new - off) / lx * inv
+    if task == STRESS_LIMIT:
+        return c - weight * max(bd - limit, 0.0)
+    return c - weight * bd
+
+
+@njit(cache=True, inline="always")
+def _observe_one(i, lattices, levels, task, out):
+    fields, bands, _, costs, totals, _, hams, _, _ = lattices
+    inv = 1.0 / levels if levels > 0 else 1.0  # as BatchState.inv
+    off, rewards, band_density, avrho, hamming, obs = out
+    kind, limit, weight = task
     _, lx, ly = fields.shape
-    n_free = lx * ly - lx
     new = totals[i, 0] + totals[i, 1] - costs[i]
-    bd = costs[i] / lx
-    av = new / n_free
-    if levels > 0:
-        bd = bd / levels
-        av = av / levels
+    bd = K.band_density_of(costs[i], lx, inv)
     band_density[i] = bd
-    avrho[i] = min(max(av, 0.0), 1.0)  # as core: the sum's last rounding may pass 1
-    hamming[i] = hams[i] / lx if hams[i] >= 0 else np.nan
+    avrho[i] = K.avrho_of(totals[i, 0], totals[i, 1], costs[i], lx * ly - lx, inv)
+    hamming[i] = K.hamming_of(hams[i], lx)
     if rewards.shape[0] > 0:
-        c = (new - off[i]) / lx
-        if levels > 0:
-            c = c / levels
-        if task == STRESS_LIMIT:
-            rewards[i] = c - weight * max(bd - limit, 0.0)
-        else:
-            rewards[i] = c - weight * bd
+        rewards[i] = reward_of(new, off[i], bd, lx, inv, kind, limit, weight)
     off[i] = new
     f = fields[i]
     o = obs[i, 0]
@@ -87,41 +93,34 @@ def _observe_one(
             ob[bands[i, x], x] = 1.0
 
 
-_OBSERVE_DOC = """Observations, info scalars and (if ``rewards`` is not empty) the step's rewards.
-
-    ``off[i]`` holds the mass off the band, ``totals - costs``, of the previous call and is
-    updated; the compaction is its increase over ``Lx`` (in densities). Rewards:
-    ``STRESS_LIMIT``: ``c - weight * max(0, sigma - limit)``; ``SHEAR_WORK``: ``c - weight *
-    sigma``, with ``sigma`` the new band density. ``obs[i, 0, y, x] = fields[i, x, y]`` as a
-    density in float32, ``obs[i, 1]`` (if present) 1.0 on the band.
-    """
-
-
 @njit(cache=True)
-def observe_serial(
-    fields, bands, costs, totals, hams, levels, task, limit, weight,
-    off, rewards, band_density, avrho, hamming, obs,
-):  # fmt: skip
-    for i in range(fields.shape[0]):
-        _observe_one(
-            i, fields, bands, costs, totals, hams, levels, task, limit, weight,
-            off, rewards, band_density, avrho, hamming, obs,
-        )  # fmt: skip
+def observe_serial(lattices, levels, task, out):
+    """Observations, info scalars and (if ``rewards`` is not empty) the step's rewards.
+
+    Parameters
+    ----------
+    lattices : tuple
+        ``core.batch.BatchState.lattices`` (``core.kernels.LATTICES`` order); read only.
+    levels : int
+        The grid of a quantised dtype (densities ``k / levels``), 0 for float fields.
+    task : tuple (int, float, float)
+        ``(STRESS_LIMIT or SHEAR_WORK, limit, weight)``: the reward (see ``reward_of``).
+    out : tuple of arrays
+        ``(off, rewards, band_density, avrho, hamming, obs)``, written: ``off`` ``(n,)`` holds
+        the mass off the band, ``totals - costs``, of the previous call and is updated;
+        ``rewards`` ``(n,)`` or empty (none computed); the info scalars ``(n,)``; ``obs``
+        ``(n, C, Ly, Lx)`` float32: ``obs[i, 0, y, x]`` the density ``fields[i, x, y]``,
+        ``obs[i, 1]`` (if ``C = 2``) 1.0 on the band.
+    """
+    for i in range(lattices[0].shape[0]):
+        _observe_one(i, lattices, levels, task, out)
 
 
 @njit(cache=True, parallel=True)
-def observe_parallel(
-    fields, bands, costs, totals, hams, levels, task, limit, weight,
-    off, rewards, band_density, avrho, hamming, obs,
-):  # fmt: skip
-    for i in prange(fields.shape[0]):
-        _observe_one(
-            i, fields, bands, costs, totals, hams, levels, task, limit, weight,
-            off, rewards, band_density, avrho, hamming, obs,
-        )  # fmt: skip
-
-
-observe_serial.__doc__ = observe_parallel.__doc__ = _OBSERVE_DOC
+def observe_parallel(lattices, levels, task, out):
+    """``observe_serial`` with the lattices spread over the cores."""
+    for i in prange(lattices[0].shape[0]):
+        _observe_one(i, lattices, levels, task, out)
 
 
 @njit(cache=True)
@@ -134,3 +133,7 @@ def next_rows(buf, ptr, skip, out):
         for x in range(buf.shape[2]):
             out[i, 0, x] = buf[i, p, x]
         ptr[i] = p + 1
+
+
+# numba caches a kernel by its own file: these compile core.kernels' helpers into themselves
+K.drop_stale_caches((observe_serial, observe_parallel), (K.__file__,), "shear_env_kernels")

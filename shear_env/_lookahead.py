@@ -23,6 +23,9 @@ from numba import njit, prange
 
 from core import kernels as K
 from core.batch import BatchState
+from core.tuning import LOOKAHEAD_GRID_CACHE
+
+from . import _kernels as KK
 
 
 @njit(cache=True, inline="always")
@@ -33,6 +36,7 @@ def _look_one(field, band, q, stencil, periodic, levels, acc, out_row):
     """
     lx, ly = field.shape
     nk = q.shape[0]
+    inv = 1.0 / levels if levels > 0 else 1.0  # as core.batch.BatchState.inv
     a0 = acc[0]
     a1 = acc[1]
     yb = band[0]
@@ -43,12 +47,7 @@ def _look_one(field, band, q, stencil, periodic, levels, acc, out_row):
     for k in range(nk):
         a0[yb, k] = q[k]
     for x in range(1, lx):
-        if x & 1:
-            prev = a0
-            cur = a1
-        else:
-            prev = a1
-            cur = a0
+        prev, cur = (a0, a1) if x & 1 else (a1, a0)  # as core.kernels.dp_band
         yb = band[x]
         for y in range(ly):
             # the (up to three) predecessor rows; a missing one repeats a present one
@@ -87,8 +86,7 @@ def _look_one(field, band, q, stencil, periodic, levels, acc, out_row):
         for y in range(1, ly):
             if last[y, k] < best:
                 best = last[y, k]
-        v = best / lx
-        out_row[k] = v / levels if levels > 0 else v
+        out_row[k] = K.band_density_of(best, lx, inv)
 
 
 @njit(cache=True)
@@ -161,7 +159,7 @@ def lookahead(
     q = _GRID.get(key)
     if q is None:
         check_values(values)
-        if len(_GRID) > 64:
+        if len(_GRID) > LOOKAHEAD_GRID_CACHE:
             _GRID.clear()
         q = _GRID[key] = grid_values(state, values)
     nk = q.shape[0]
@@ -192,7 +190,7 @@ def lookahead(
 #
 # A "sim batch" is a set of M slots, each a copy of one lattice (the BatchState arrays with M
 # rows). A step refreshes a slot's band with one value (``ab[m, 0] = (q, q)``, in the kernel's
-# units) through the core's own ``_advance_one``, so the simulated bands, ties and running
+# units) through the core's own ``advance_one``, so the simulated bands, ties and running
 # totals are exactly the env's, and the reward is computed with the arithmetic of
 # ``shear_env._kernels._observe_one``. A deterministic refresh ignores its uniforms (``a + 0 *
 # u``, resp. ``ka + floor(u)``), so the slots need no random numbers.
@@ -226,29 +224,18 @@ def _sim_step(m, q, sim, work, off, limit, penalty, levels):
     """Refresh slot ``m``'s band with the value ``q`` and find the next band; returns
     ``(reward, cost, new off-band mass, hamming)`` as the env computes them."""
     fields, bands, prevs, costs, totals, ts, hams = sim
-    params, bp, acc, u, ab, e1, e2, e3, rs, sf, ptr = work
+    params, bp, acc, u, ab = work[0], work[1], work[2], work[3], work[4]
+    rec = work[5:]  # flat in ``work``: a parfor cannot take a tuple inside a tuple
     ab[m, 0, 0] = q
     ab[m, 0, 1] = q
-    _advance_one_det(m, fields, bands, prevs, costs, totals, ts, hams, u, ab, params, bp, acc,
-                     e1, e2, e3, rs, sf, ptr)  # fmt: skip
+    lattices = (fields, bands, prevs, costs, totals, ts, hams, bp, acc)
+    K.advance_one(m, 1, lattices, u, ab, params, rec)
     lx = fields.shape[1]
+    inv = 1.0 / levels if levels > 0 else 1.0
     new = _off_band(m, costs, totals)
-    c = (new - off) / lx
-    bd = costs[m] / lx
-    if levels > 0:
-        bd = bd / levels
-        c = c / levels
-    cost = max(bd - limit, 0.0)
-    return c - penalty * cost, cost, new, hams[m]
-
-
-@njit(cache=True, inline="always")
-def _advance_one_det(m, fields, bands, prevs, costs, totals, ts, hams, u, ab, params, bp, acc,
-                     e1, e2, e3, rs, sf, ptr):  # fmt: skip
-    K._advance_one(
-        m, 1, fields, bands, prevs, costs, totals, ts, hams, u, ab, params, bp, acc,
-        e2, e1, ptr, rs, e3, e1, ptr, sf, e3, e1, ptr, e3,
-    )  # fmt: skip
+    bd = K.band_density_of(costs[m], lx, inv)
+    reward = KK.reward_of(new, off, bd, lx, inv, KK.STRESS_LIMIT, limit, penalty)
+    return reward, max(bd - limit, 0.0), new, hams[m]
 
 
 @njit(cache=True, inline="always")
@@ -271,12 +258,14 @@ def greedy_pick(f_row, values, limit, penalty, tol):
 
 
 @njit(cache=True)  # not inlined: parfor lowering must not see the tuple unpacking
-def _rollout_one(m, i, j, src, sim, work, look, cand, limits, steps, penalty, levels, tail,
-                 first, value):  # fmt: skip
-    """Slot ``m`` = lattice ``i``; refresh with ``cand[j]``, then greedy for ``steps[i] - 1``
+def _rollout_one(m, src, sim, work, look, cand, limits, steps, penalty, levels, tail, first,
+                 value):  # fmt: skip
+    """Slot ``m`` = lattice ``i = m // nc`` and candidate ``j = m % nc`` (``nc =
+    len(cand)``); refresh with ``cand[j]``, then greedy for ``steps[i] - 1``
     more steps; ``tail``: add greedy's one-step value ``max g`` of the final state (when steps
     remain in the episode, ``steps`` being a horizon cap). Writes ``first[i, j]`` (the first
     step's reward) and ``value[i, j]`` (the simulated return)."""
+    i, j = m // value.shape[1], m % value.shape[1]
     lq, lv, lab, scratch, lout, left, tol, stencil, periodic = look
     fields, bands, prevs, costs, totals, ts, hams = sim
     _copy_slot(m, i, src, sim)
@@ -300,20 +289,20 @@ def _rollout_one(m, i, j, src, sim, work, look, cand, limits, steps, penalty, le
 def rollout_parallel(src, sim, work, look, cand, limits, steps, penalty, levels, tail, first,
                      value):  # fmt: skip
     """``_rollout_one`` for every (lattice, candidate) pair, spread over the cores."""
-    n, nc = value.shape
-    for m in prange(n * nc):
-        _rollout_one(m, m // nc, m % nc, src, sim, work, look, cand, limits, steps, penalty,
-                     levels, tail, first, value)  # fmt: skip
+    for m in prange(value.size):
+        _rollout_one(m, src, sim, work, look, cand, limits, steps, penalty, levels, tail, first,
+                     value)  # fmt: skip
 
 
 @njit(cache=True)
 def rollout_serial(src, sim, work, look, cand, limits, steps, penalty, levels, tail, first,
                    value):  # fmt: skip
-    """``_rollout_one`` for every (lattice, candidate) pair on the calling thread."""
-    n, nc = value.shape
-    for m in range(n * nc):
-        _rollout_one(m, m // nc, m % nc, src, sim, work, look, cand, limits, steps, penalty,
-                     levels, tail, first, value)  # fmt: skip
+    for m in range(value.size):
+        _rollout_one(m, src, sim, work, look, cand, limits, steps, penalty, levels, tail, first,
+                     value)  # fmt: skip
+
+
+rollout_serial.__doc__ = "``rollout_parallel`` on the calling thread."
 
 
 @njit(cache=True)  # not inlined (see _rollout_one)
@@ -376,12 +365,7 @@ class SimBatch:
             np.zeros((m, 2, ly), cfg.accumulator_dtype()),
             np.zeros((m, 1, lx), np.float64),
             np.zeros((m, 1, 2), np.float64),
-            np.zeros(0, np.int64),
-            np.zeros((0, 0), np.int64),
-            np.zeros((0, 0, 0), np.int64),
-            np.zeros((0, 0, K.N_REC_SCALARS), np.float64),
-            np.zeros((0, 0, 0, 0), np.float64),
-            np.zeros(m, np.int64),
+            *K.no_recording(m),
         )
         self.scratch = np.zeros((m, 2, ly, nlook), np.float64)
         self.lout = np.zeros((m, nlook), np.float64)
@@ -406,27 +390,13 @@ def greedy_pick_all(f, values, limits, penalty, tol, idx):
         idx[i] = k
 
 
-def _drop_stale_cache() -> None:
-    """Numba's on-disk cache of a kernel is keyed by its own file only, but the kernels here
-    compile ``core.kernels``' functions into themselves: when that file changes, empty their
-    cache index (once; the stamp is kept next to the cache) so they are compiled afresh."""
-    import hashlib
-    from pathlib import Path
-
-    kernels = (
+# numba caches a kernel by its own file: these compile core.kernels' and shear_env._kernels'
+# functions into themselves, so a change there must recompile them
+K.drop_stale_caches(
+    (
         lookahead_serial, lookahead_parallel, rollout_serial, rollout_parallel,
         schedule_serial, schedule_parallel, _rollout_one, _schedule_one, greedy_pick_all,
-    )  # fmt: skip
-    try:
-        stamp = hashlib.sha256(Path(K.__file__).read_bytes()).hexdigest()
-        path = Path(kernels[0]._cache._cache_path) / "_lookahead.core_kernels.sha256"
-        if path.is_file() and path.read_text() == stamp:
-            return
-        for k in kernels:
-            k._cache.flush()
-        path.write_text(stamp)
-    except (OSError, AttributeError):  # no cache folder, or another numba: compile as usual
-        return
-
-
-_drop_stale_cache()
+    ),
+    (K.__file__, KK.__file__),
+    "_lookahead",
+)  # fmt: skip

@@ -41,8 +41,46 @@ def _default_model() -> ModelConfig:
     return ModelConfig(**ENV_MODEL_DEFAULTS)
 
 
+class _Geometry:
+    """The lattice, the observation's shape and the no-op action, from the ``model``,
+    ``band_channel`` and ``action_mode`` fields of ``EnvParams`` and ``EnvParamsV1``."""
+
+    @property
+    def lx(self) -> int:
+        return self.model.lx
+
+    @property
+    def ly(self) -> int:
+        return self.model.ly
+
+    @property
+    def n_channels(self) -> int:
+        return 2 if self.band_channel else 1
+
+    @property
+    def obs_shape(self) -> tuple[int, int, int]:
+        return (self.n_channels, self.ly, self.lx)
+
+    @property
+    def noop_action(self) -> np.ndarray:
+        """The action whose refresh range is exactly the paper's ``(0.0, 1.0)``."""
+        mode = "center_width" if self.action_mode == "paper" else self.action_mode
+        return action_from_refresh(0.0, 1.0, mode)
+
+
+def check_keywords(kwargs: dict[str, Any], allowed: list[str], env_id: str) -> None:
+    """A ValueError listing the ``allowed`` names when ``kwargs`` holds another."""
+    unknown = sorted(set(kwargs) - set(allowed))
+    if unknown:
+        raise ValueError(
+            f"unknown keyword argument(s) {unknown} for {env_id}; allowed: {', '.join(allowed)} "
+            "(plus render_mode, render_scale, and for the vector env num_envs, "
+            "max_episode_steps, autoreset_mode, parallel)"
+        )
+
+
 @dataclass(frozen=True)
-class EnvParams:
+class EnvParams(_Geometry):
     """Parameters of ``ShearBand-v0``: the model and the task.
 
     Attributes:
@@ -102,13 +140,7 @@ class EnvParams:
         """
         model_names = [f.name for f in dataclasses.fields(ModelConfig)]
         own = [f.name for f in dataclasses.fields(cls) if f.name != "model"]
-        unknown = sorted(set(kwargs) - set(model_names) - set(own) - {"config"})
-        if unknown:
-            raise ValueError(
-                f"unknown keyword argument(s) {unknown} for ShearBand-v0; allowed: "
-                f"{', '.join(model_names + own)}, config (plus render_mode, render_scale, and "
-                f"for the vector env num_envs, max_episode_steps, autoreset_mode)"
-            )
+        check_keywords(kwargs, [*model_names, *own, "config"], "ShearBand-v0")
         model_kw = {k: kwargs.pop(k) for k in model_names if k in kwargs}
         lattice = model_kw.get("lattice", "site")
         if isinstance(lattice, str) and lattice not in ENV_LATTICES:  # before ModelConfig's
@@ -126,28 +158,6 @@ class EnvParams:
                 )
             return cls(model=config, **kwargs)
         return cls(model=ModelConfig(**{**ENV_MODEL_DEFAULTS, **model_kw}), **kwargs)
-
-    @property
-    def lx(self) -> int:
-        return self.model.lx
-
-    @property
-    def ly(self) -> int:
-        return self.model.ly
-
-    @property
-    def n_channels(self) -> int:
-        return 2 if self.band_channel else 1
-
-    @property
-    def obs_shape(self) -> tuple[int, int, int]:
-        return (self.n_channels, self.ly, self.lx)
-
-    @property
-    def noop_action(self) -> np.ndarray:
-        """The action whose refresh range is exactly the paper's ``(0.0, 1.0)``."""
-        mode = "center_width" if self.action_mode == "paper" else self.action_mode
-        return action_from_refresh(0.0, 1.0, mode)
 
 
 def check_actions(actions: Any, n: int | None) -> np.ndarray:

@@ -18,6 +18,7 @@ import numpy as np
 
 from core.config import count_arg
 
+from .logs import configure_logging
 from .params import action_from_refresh
 from .shear_band import MAX_EPISODE_STEPS, ShearBandVectorEnv
 
@@ -127,6 +128,7 @@ def main(argv: Sequence[str] | None = None) -> None:
     ap.add_argument("--seeds", type=count_arg(1), default=8, help="episodes per policy, >= 1")
     ap.add_argument("--step", type=float, default=0.1, help="grid spacing of a and b")
     args = ap.parse_args(argv)
+    configure_logging()
     try:
         constant_grid(args.step)
     except ValueError as e:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import math
 import shlex
 import sys
@@ -42,10 +43,14 @@ import numpy as np
 
 from core import __version__
 from core.batch import BatchState
+from core.config import MAX_SIDE, count_arg
 
 from . import _lookahead as LA
+from .logs import configure_logging
 from .params import action_from_refresh, refresh_from_action
 from .policies import constant_grid
+
+log = logging.getLogger("shear_env.reference")  # also when run as __main__
 
 ENV_V0, ENV_V1 = "ShearBand-v0", "ShearBand-v1"
 ENVS = (ENV_V0, ENV_V1)
@@ -753,26 +758,6 @@ def _tune_seeds(text: str) -> range:
     return _parse_range(text, "--tune-seeds")
 
 
-def _side(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 2, got {text!r}") from None
-    if v < 2:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 2, got {text!r}")
-    return v
-
-
-def _positive(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}")
-    return v
-
-
 def _kv(text: str, what: str) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if not text:
@@ -847,18 +832,22 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--env", default=ENV_V1, choices=ENVS, help="the env id")
     ap.add_argument("--seeds", type=_seeds, default=range(100000, 100200), help="START:STOP")
     ap.add_argument("--tune-seeds", type=_tune_seeds, default=range(0, 64), help="START:STOP")
-    ap.add_argument("--lx", type=_side, default=16, help="columns (band length), >= 2")
-    ap.add_argument("--ly", type=_side, default=16, help="rows, >= 2")
+    ap.add_argument(
+        "--lx", type=count_arg(2, MAX_SIDE), default=16, help="columns (band length), >= 2"
+    )
+    ap.add_argument("--ly", type=count_arg(2, MAX_SIDE), default=16, help="rows, >= 2")
     ap.add_argument("--options", type=_options, default={}, help="rho_init=X,stress_limit=L")
     ap.add_argument("--env-kwargs", type=_env_kwargs, default={}, help="other env keywords")
     ap.add_argument("--policies", type=_policy_list, default=None, help="names, comma separated")
     ap.add_argument(
-        "--horizon", type=_positive, default=None, help="cap the planner's rollouts (steps)"
+        "--horizon", type=count_arg(1), default=None, help="cap the planner's rollouts (steps)"
     )
     ap.add_argument("--retune", action="store_true", help="tune again even if cached in --out")
     ap.add_argument("--json", action="store_true", help="print the run as strict JSON")
     ap.add_argument("--out", default=None, help="JSON file to merge the run into (and cache)")
-    ap.add_argument("--trace", type=int, default=1, help="episodes whose steps are recorded")
+    ap.add_argument(
+        "--trace", type=count_arg(0), default=1, help="episodes whose steps are recorded"
+    )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
         "--figures",
@@ -970,8 +959,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     ap = build_parser()
     args = ap.parse_args(argv)
-    if args.trace < 0:
-        ap.error(f"--trace must be >= 0, got {args.trace}")
+    configure_logging()
     if args.figures is not None:
         if not args.out or not Path(args.out).is_file():
             ap.error("--figures draws the runs of an existing --out FILE; pass --out")
@@ -1049,8 +1037,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "trace": {name: res["trace"] for name, res in results.items() if "trace" in res},
     }
     run = _strict(run)
-    if args.json:  # stdout holds the JSON alone; the table goes to stderr
-        print(format_table(run), file=sys.stderr)
+    if args.json:  # stdout holds the JSON alone; the table goes to the log (stderr)
+        log.info("%s", format_table(run))
         print(json.dumps(run, allow_nan=False))
     else:
         print(format_table(run))

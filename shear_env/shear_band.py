@@ -37,45 +37,6 @@ def _check_render(render_mode: Any, modes: list[str], render_scale: Any) -> int:
     return int(render_scale)
 
 
-def _setup_vector(
-    env: VectorEnv,
-    num_envs: Any,
-    max_episode_steps: Any,
-    autoreset_mode: Any,
-    parallel: Any,
-    render_mode: Any,
-    render_scale: Any,
-) -> None:
-    """Validate a native vector env's own arguments and set ``num_envs``,
-    ``max_episode_steps``, ``autoreset_mode``, ``metadata``, ``render_mode`` and
-    ``render_scale`` on ``env`` (shared by ``ShearBand-v0``'s and ``ShearBand-v1``'s)."""
-    if not (isinstance(parallel, bool | np.bool_) or parallel == "auto"):
-        raise ValueError(f"parallel must be True, False or 'auto', got {parallel!r}")
-    if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
-        raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
-    if max_episode_steps is not None and (
-        isinstance(max_episode_steps, bool)
-        or not isinstance(max_episode_steps, int | np.integer)
-        or max_episode_steps < 1
-    ):
-        raise ValueError(
-            f"max_episode_steps must be a whole number >= 1 or None, got {max_episode_steps!r}"
-        )
-    try:
-        autoreset_mode = AutoresetMode(autoreset_mode)
-    except ValueError:
-        raise ValueError(
-            f"autoreset_mode must be one of {[m.value for m in AutoresetMode]} or an "
-            f"AutoresetMode, got {autoreset_mode!r}"
-        ) from None
-    env.render_scale = _check_render(render_mode, type(env).metadata["render_modes"], render_scale)
-    env.render_mode = render_mode
-    env.num_envs = int(num_envs)
-    env.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
-    env.autoreset_mode = autoreset_mode
-    env.metadata = {**type(env).metadata, "autoreset_mode": autoreset_mode}
-
-
 def _check_no_options(options: dict[str, Any] | None) -> None:
     if options:
         raise ValueError(f"ShearBand-v0 takes no reset options, got {sorted(options)}")
@@ -239,6 +200,7 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+    _ENV_ID = ENV_ID
 
     def __init__(
         self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
@@ -285,24 +247,15 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         return obs[0], float(r[0]), False, False, self._info()
 
     def _info(self) -> dict[str, Any]:
-        s = self._stats
-        return {
-            "t": int(s["t"][0]),
-            "band": s["band"][0],
-            "band_density": float(s["band_density"][0]),
-            "avrho": float(s["avrho"][0]),
-            "hamming": float(s["hamming"][0]),
-        }
+        """Entry 0 of each stats array: a Python int or float (the band: an int64 array)."""
+        info: dict[str, Any] = {}
+        for k, v in self._stats.items():
+            info[k] = v[0] if v.ndim > 1 else int(v[0]) if v.dtype.kind == "i" else float(v[0])
+        return info
 
     def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() without a render_mode; pass render_mode='rgb_array' or 'human', e.g. "
-                f'gym.make("{ENV_ID}", render_mode="rgb_array")'
-            )
+        if not _can_render(self):
             return None
-        if not self._started:
-            raise RuntimeError("call reset() before render()")
         if self.render_mode == "rgb_array":
             return self._engine.rgb(0, self.render_scale)
         self._render_human()
@@ -348,7 +301,287 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         return state
 
 
-class ShearBandVectorEnv(VectorEnv):
+def _take(obs: np.ndarray | dict[str, np.ndarray], idx: Any):
+    """``obs[idx]`` of a batched observation, an array (v0) or a dict of arrays (v1)."""
+    if isinstance(obs, dict):
+        return {k: v[idx] for k, v in obs.items()}
+    return obs[idx]
+
+
+def _can_render(env: Any) -> bool:
+    """Whether ``env`` (a single or a vector env, v0 or v1) can render: False, with
+    Gymnasium's warning saying how to ask for frames, without a render mode; a RuntimeError
+    before the first reset."""
+    if env.render_mode is None:
+        vector = isinstance(env, VectorEnv)
+        modes = "'rgb_array'" if vector else "'rgb_array' or 'human'"
+        make = f'make_vec("{env._ENV_ID}", num_envs=4, ' if vector else f'make("{env._ENV_ID}", '
+        gym.logger.warn(
+            f"render() without a render_mode; pass render_mode={modes}, e.g. "
+            f'gym.{make}render_mode="rgb_array")'
+        )
+        return False
+    if not env._started:
+        raise RuntimeError("call reset() before render()")
+    return True
+
+
+class _NativeVectorEnv(VectorEnv):
+    """What the native vector envs of ``ShearBand-v0`` and ``ShearBand-v1`` share: their own
+    arguments, the spaces, one uniform stream per sub-env (seeded ``seed + i``, kept across
+    automatic resets), the reset mask, the three autoreset modes, Gymnasium's vector info and
+    rendering. The sub-class builds the engine and says how an episode starts, steps, ends
+    and is observed (the hooks below); ``_reset`` and ``_step`` return arrays, for the SB3
+    adapter (``shear_env.sb3``)."""
+
+    _ENV_ID = ""
+    _PARAMS: type = EnvParams  # the parameters, built from the env's keywords
+    metadata = {
+        "render_modes": ["rgb_array"],
+        "render_fps": RENDER_FPS,
+        "autoreset_mode": AutoresetMode.NEXT_STEP,
+    }
+
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int | None = MAX_EPISODE_STEPS,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        render_mode: str | None = None,
+        render_scale: int = 8,
+        parallel: bool | str = "auto",
+        **kwargs: Any,
+    ) -> None:
+        """The arguments of ``ShearBandVectorEnv`` (the defaults are v0's): checked, then the
+        spaces, the engine (``_make_engine``) and the streams are allocated under the memory
+        guard (a ValueError naming lx and ly)."""
+        params = self._PARAMS.from_kwargs(**kwargs)
+        self._params = params
+        if not (isinstance(parallel, bool | np.bool_) or parallel == "auto"):
+            raise ValueError(f"parallel must be True, False or 'auto', got {parallel!r}")
+        if isinstance(num_envs, bool) or not isinstance(num_envs, int | np.integer) or num_envs < 1:
+            raise ValueError(f"num_envs must be a whole number >= 1, got {num_envs!r}")
+        if max_episode_steps is not None and (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, int | np.integer)
+            or max_episode_steps < 1
+        ):
+            raise ValueError(
+                f"max_episode_steps must be a whole number >= 1 or None, got {max_episode_steps!r}"
+            )
+        try:
+            autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            raise ValueError(
+                f"autoreset_mode must be one of {[m.value for m in AutoresetMode]} or an "
+                f"AutoresetMode, got {autoreset_mode!r}"
+            ) from None
+        modes = type(self).metadata["render_modes"]
+        self.render_scale = _check_render(render_mode, modes, render_scale)
+        self.render_mode = render_mode
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
+        self.autoreset_mode = autoreset_mode
+        self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
+        with _memory_guard(params, self.num_envs, vector=True):
+            self.single_observation_space = self._single_observation_space(params)
+            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+            self._engine = self._make_engine(params, parallel)
+            self._streams = _UniformStreams(self.num_envs, params.lx)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.noop_action = params.noop_action
+        self._autoreset = np.zeros(self.num_envs, np.bool_)
+        self._started = False
+
+    # --- the hooks: v0's where it has one ------------------------------------------------
+    def _single_observation_space(self, params: Any) -> spaces.Space:
+        raise NotImplementedError
+
+    def _make_engine(self, params: Any, parallel: bool | str) -> _Engine:
+        raise NotImplementedError
+
+    def _conditions(self, options: dict[str, Any] | None) -> tuple[np.ndarray, ...]:
+        """The per-sub-env episode conditions of the reset options (``reset_mask`` aside), one
+        ``(num_envs,)`` array each; v0 has none."""
+        rest = dict(options or {})
+        rest.pop("reset_mask", None)
+        _check_no_options(rest)
+        return ()
+
+    def _start(self, i: int, rng: Any, *condition: float) -> None:
+        """A new episode of lattice ``i`` from ``rng``."""
+        self._engine.state.reset(i, rng)
+
+    def _advance(self) -> None:
+        self._engine.advance()
+
+    def _observe(self, rewards: bool):
+        return self._engine.observe(rewards=rewards)
+
+    def _check_steppable(self, pending: np.ndarray | None) -> None:
+        """Refuse a step that some sub-env cannot take (v0: every sub-env can)."""
+
+    def _terminated(self) -> np.ndarray:
+        return np.zeros(self.num_envs, np.bool_)
+
+    def _zero_pending(self, stats: dict[str, np.ndarray], pending: np.ndarray) -> None:
+        """Clear the stats of the sub-envs that a NEXT_STEP reset stepped for nothing."""
+
+    def _after_reset(self, fresh: dict, stats: dict, done: np.ndarray) -> dict:
+        """The stats after a SAME_STEP reset of ``done`` (``stats``: those of the step)."""
+        return fresh
+
+    @property
+    def params(self):
+        """The env's parameters (``EnvParams``; v1: ``EnvParamsV1``)."""
+        return self._params
+
+    @property
+    def config(self):
+        """The model's ``core.ModelConfig``."""
+        return self.params.model
+
+    # --- reset -----------------------------------------------------------------------------
+    def reset(
+        self,
+        *,
+        seed: int | list[int | None] | None = None,
+        options: dict[str, Any] | None = None,
+    ) -> tuple[Any, dict[str, Any]]:
+        """Reset every sub-env (or those of ``options["reset_mask"]``): ``seed`` is None, an
+        int ``s >= 0`` (sub-env ``i`` gets ``s + i``) or a list of ``num_envs`` such seeds
+        (None keeps a sub-env's stream); anything else is a ValueError."""
+        obs, stats, mask = self._reset(seed, options)
+        return obs, self._vector_info(stats, mask)
+
+    def _seeds(self, seed) -> list[int | None]:
+        """Per-sub-env seeds: None, an int ``s >= 0`` (``s + i``) or a list of ``num_envs``
+        seeds (None keeps a sub-env's stream); anything else is a ValueError."""
+        n = self.num_envs
+        if isinstance(seed, list | tuple | np.ndarray) and np.ndim(seed) == 1:
+            seeds = [_check_seed(s) for s in seed]
+            if len(seeds) != n:
+                raise ValueError(f"a seed list needs num_envs={n} entries, got {len(seeds)}")
+            return seeds
+        first = _check_seed(seed)  # one seed (anything else gets the single env's message)
+        if first is not None:
+            VectorEnv.reset(self, seed=first)
+        return [None if first is None else first + i for i in range(n)]
+
+    def _reset(self, seed, options) -> tuple[Any, dict[str, np.ndarray], np.ndarray | None]:
+        """The reset as arrays: obs, stats, and the reset mask (None: all)."""
+        n = self.num_envs
+        conditions = self._conditions(options)
+        mask = dict(options or {}).get("reset_mask")
+        if mask is not None:
+            mask = np.asarray(mask)
+            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
+                raise ValueError(
+                    f"options['reset_mask'] must be a bool array of shape ({n},) with at least "
+                    f"one True entry, got {mask!r}"
+                )
+        return self._reset_parsed(self._seeds(seed), conditions, mask)
+
+    def _reset_parsed(self, seeds, conditions, mask):
+        idx = range(self.num_envs) if mask is None else np.flatnonzero(mask)
+        for i in idx:
+            self._reset_one(i, seeds[i], *(c[i] for c in conditions))
+        self._autoreset[idx] = False
+        self._started = True
+        obs, _, stats = self._observe(rewards=False)
+        return obs, stats, mask
+
+    def _reset_one(self, i: int, seed: int | None = None, *condition: float) -> None:
+        if seed is not None or self._streams.gens[i] is None:
+            self._streams.seed(i, seeding.np_random(seed)[0])
+        self._start(i, self._streams.view(i), *condition)
+
+    # --- step ------------------------------------------------------------------------------
+    def step(self, actions: np.ndarray) -> tuple[Any, np.ndarray, np.ndarray, np.ndarray, dict]:
+        obs, rewards, term, trunc, stats, final = self._step(actions)
+        infos = self._vector_info(stats)
+        if final is not None:
+            done, final_obs, final_stats = final
+            fo = np.full(self.num_envs, None, dtype=object)
+            for k, i in enumerate(np.flatnonzero(done)):
+                fo[i] = _take(final_obs, k)
+            infos["final_obs"], infos["_final_obs"] = fo, done.copy()
+            infos["final_info"], infos["_final_info"] = self._vector_info(final_stats, done), done
+        return obs, rewards, term, trunc, infos
+
+    def _step(self, actions: np.ndarray):
+        """The step as arrays: obs, rewards, terminated, truncated, stats, final.
+
+        ``final`` is None, or for ``SAME_STEP`` when some sub-envs ended, ``(done, obs[done],
+        stats)``: their last observations and their last stats (full arrays) before the reset.
+        """
+        if not self._started:
+            raise RuntimeError("call reset() before step()")
+        eng = self._engine
+        pending = None
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
+            pending = self._autoreset.copy()
+        self._check_steppable(pending)
+        if self.params.action_mode != "paper":
+            eng.set_actions(check_actions(actions, self.num_envs))
+        self._streams.next_rows(eng.u, skip=pending)
+        self._advance()
+        terminated = self._terminated()
+        if self.max_episode_steps is None:
+            truncated = np.zeros(self.num_envs, np.bool_)
+        else:
+            truncated = eng.state.ts >= self.max_episode_steps
+        if pending is not None:  # these were stepped for nothing; their reset replaces it
+            for i in np.flatnonzero(pending):
+                self._reset_one(i)
+            terminated[pending] = False
+            truncated[pending] = False
+        obs, rewards, stats = self._observe(rewards=True)
+        if pending is not None:
+            rewards[pending] = 0.0
+            self._zero_pending(stats, pending)
+        final = None
+        done = terminated | truncated
+        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
+            final = (done, _take(obs, done), stats)
+            for i in np.flatnonzero(done):
+                self._reset_one(i)
+            obs, _, fresh = self._observe(rewards=False)
+            stats = self._after_reset(fresh, stats, done)
+        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
+            self._autoreset = done
+        return obs, rewards, terminated, truncated, stats, final
+
+    def _vector_info(
+        self, stats: dict[str, np.ndarray], mask: np.ndarray | None = None
+    ) -> dict[str, Any]:
+        """Gymnasium's vector info: each key an array (0 where ``mask`` is False) and ``_key``."""
+        infos: dict[str, Any] = {}
+        if mask is None:
+            ones = np.ones(self.num_envs, np.bool_)
+            for k, v in stats.items():
+                infos[k] = v
+                infos["_" + k] = ones.copy()
+            return infos
+        for k, v in stats.items():
+            w = np.zeros_like(v)
+            w[mask] = v[mask]
+            infos[k] = w
+            infos["_" + k] = mask.copy()
+        return infos
+
+    # --- the rest --------------------------------------------------------------------------
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        if not _can_render(self):
+            return None
+        return tuple(self._engine.rgb(i, self.render_scale) for i in range(self.num_envs))
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}(num_envs={self.num_envs}, {self.params!r})"
+
+
+class ShearBandVectorEnv(_NativeVectorEnv):
     """``num_envs`` independent ``ShearBand-v0`` lattices stepped by one numba call.
 
     The spaces, rewards and info are those of ``ShearBandEnv`` (see its docstring), batched:
@@ -376,175 +609,10 @@ class ShearBandVectorEnv(VectorEnv):
         render_scale, **kwargs: as for ``ShearBandEnv``.
     """
 
-    metadata = {
-        "render_modes": ["rgb_array"],
-        "render_fps": RENDER_FPS,
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-    }
+    _ENV_ID = ENV_ID
 
-    def __init__(
-        self,
-        num_envs: int = 1,
-        max_episode_steps: int | None = MAX_EPISODE_STEPS,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        render_mode: str | None = None,
-        render_scale: int = 8,
-        parallel: bool | str = "auto",
-        **kwargs: Any,
-    ) -> None:
-        self.params = EnvParams.from_kwargs(**kwargs)
-        _setup_vector(self, num_envs, max_episode_steps, autoreset_mode, parallel, render_mode,
-                      render_scale)  # fmt: skip
+    def _single_observation_space(self, params: EnvParams) -> spaces.Box:
+        return spaces.Box(0.0, 1.0, shape=params.obs_shape, dtype=np.float32)
 
-        p = self.params
-        with _memory_guard(p, self.num_envs, vector=True):
-            obs_space = spaces.Box(0.0, 1.0, shape=p.obs_shape, dtype=np.float32)
-            self.single_observation_space = obs_space
-            self.observation_space = batch_space(obs_space, self.num_envs)
-            self._engine = _Engine(p, self.num_envs, parallel=parallel)
-            self._streams = _UniformStreams(self.num_envs, p.lx)
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.noop_action = p.noop_action
-        self._autoreset = np.zeros(self.num_envs, np.bool_)
-        self._started = False
-
-    @property
-    def config(self):
-        """The model's ``core.ModelConfig``."""
-        return self.params.model
-
-    # --- reset -----------------------------------------------------------------------------
-    def reset(
-        self,
-        *,
-        seed: int | list[int | None] | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[np.ndarray, dict[str, Any]]:
-        """Reset every sub-env (or those of ``options["reset_mask"]``): ``seed`` is None, an
-        int ``s >= 0`` (sub-env ``i`` gets ``s + i``) or a list of ``num_envs`` such seeds
-        (None keeps a sub-env's stream); anything else is a ValueError."""
-        obs, stats, mask = self._reset(seed, options)
-        return obs, self._vector_info(stats, mask)
-
-    def _reset(self, seed, options) -> tuple[np.ndarray, dict[str, np.ndarray], np.ndarray | None]:
-        """The reset as arrays: obs, stats, and the reset mask (None: all)."""
-        n = self.num_envs
-        if isinstance(seed, list | tuple | np.ndarray) and np.ndim(seed) == 1:
-            seeds = [_check_seed(s) for s in seed]
-            if len(seeds) != n:
-                raise ValueError(f"a seed list needs num_envs={n} entries, got {len(seeds)}")
-        else:  # one seed (anything else gets the single env's message)
-            first = _check_seed(seed)
-            seeds = [None if first is None else first + i for i in range(n)]
-            if first is not None:
-                super().reset(seed=first)
-        options = dict(options or {})
-        mask = options.pop("reset_mask", None)
-        _check_no_options(options)
-        if mask is not None:
-            mask = np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
-                raise ValueError(
-                    f"options['reset_mask'] must be a bool array of shape ({n},) with at least "
-                    f"one True entry, got {mask!r}"
-                )
-        idx = range(n) if mask is None else np.flatnonzero(mask)
-        for i in idx:
-            self._reset_one(i, seeds[i])
-        self._autoreset[idx] = False
-        self._started = True
-        obs, _, stats = self._engine.observe(rewards=False)
-        return obs, stats, mask
-
-    def _reset_one(self, i: int, seed: int | None = None) -> None:
-        if seed is not None or self._streams.gens[i] is None:
-            self._streams.seed(i, seeding.np_random(seed)[0])
-        self._engine.state.reset(i, self._streams.view(i))
-
-    # --- step ------------------------------------------------------------------------------
-    def step(
-        self, actions: np.ndarray
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
-        obs, rewards, term, trunc, stats, final = self._step(actions)
-        infos = self._vector_info(stats)
-        if final is not None:
-            done, final_obs, final_stats = final
-            fo = np.full(self.num_envs, None, dtype=object)
-            for k, i in enumerate(np.flatnonzero(done)):
-                fo[i] = final_obs[k]
-            infos["final_obs"], infos["_final_obs"] = fo, done.copy()
-            infos["final_info"], infos["_final_info"] = self._vector_info(final_stats, done), done
-        return obs, rewards, term, trunc, infos
-
-    def _step(self, actions: np.ndarray):
-        """The step as arrays: obs, rewards, terminated, truncated, stats, final.
-
-        ``final`` is None, or for ``SAME_STEP`` when some sub-envs ended, ``(done, obs[done],
-        stats)``: their last observations and their last stats (full arrays) before the reset.
-        """
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
-        eng = self._engine
-        if self.params.action_mode != "paper":
-            eng.set_actions(check_actions(actions, self.num_envs))
-        pending = None
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
-            pending = self._autoreset.copy()
-        self._streams.next_rows(eng.u, skip=pending)
-        eng.advance()
-        terminated = np.zeros(self.num_envs, np.bool_)
-        if self.max_episode_steps is None:
-            truncated = np.zeros(self.num_envs, np.bool_)
-        else:
-            truncated = eng.state.ts >= self.max_episode_steps
-        if pending is not None:  # these were stepped for nothing; their reset replaces it
-            for i in np.flatnonzero(pending):
-                self._reset_one(i)
-            truncated[pending] = False
-        obs, rewards, stats = eng.observe(rewards=True)
-        final = None
-        if pending is not None:
-            rewards[pending] = 0.0
-        done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            final = (done, obs[done], stats)
-            for i in np.flatnonzero(done):
-                self._reset_one(i)
-            obs, _, stats = eng.observe(rewards=False)
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._autoreset = done
-        return obs, rewards, terminated, truncated, stats, final
-
-    def _vector_info(
-        self, stats: dict[str, np.ndarray], mask: np.ndarray | None = None
-    ) -> dict[str, Any]:
-        """Gymnasium's vector info: each key an array (0 where ``mask`` is False) and ``_key``."""
-        infos: dict[str, Any] = {}
-        if mask is None:
-            ones = np.ones(self.num_envs, np.bool_)
-            for k, v in stats.items():
-                infos[k] = v
-                infos["_" + k] = ones.copy()
-            return infos
-        for k, v in stats.items():
-            w = np.zeros_like(v)
-            w[mask] = v[mask]
-            infos[k] = w
-            infos["_" + k] = mask.copy()
-        return infos
-
-    # --- the rest --------------------------------------------------------------------------
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() without a render_mode; pass render_mode='rgb_array', e.g. "
-                f'gym.make_vec("{ENV_ID}", num_envs=4, render_mode="rgb_array")'
-            )
-            return None
-        if not self._started:
-            raise RuntimeError("call reset() before render()")
-        return tuple(self._engine.rgb(i, self.render_scale) for i in range(self.num_envs))
-
-    def __repr__(self) -> str:
-        return f"ShearBandVectorEnv(num_envs={self.num_envs}, {self.params!r})"
+    def _make_engine(self, params: EnvParams, parallel: bool | str) -> _Engine:
+        return _Engine(params, self.num_envs, parallel=parallel)

@@ -16,23 +16,26 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
-from gymnasium.utils import seeding
-from gymnasium.vector import AutoresetMode, VectorEnv
-from gymnasium.vector.utils import batch_space
 
 from core import ModelConfig
 
-from ._engine import _Engine, _UniformStreams
+from ._engine import _Engine
 from ._lookahead import lookahead
-from .params import EnvParams, _check_real, _default_model, check_actions
+from .params import (
+    EnvParams,
+    _check_real,
+    _default_model,
+    _Geometry,
+    check_actions,
+    check_keywords,
+)
 from .shear_band import (
     RENDER_FPS,
     ShearBandEnv,
-    ShearBandVectorEnv,
     _check_render,
     _check_seed,
     _memory_guard,
-    _setup_vector,
+    _NativeVectorEnv,
 )
 
 ENV_ID_V1 = "ShearBand-v1"
@@ -96,7 +99,7 @@ def default_budget(ly: int) -> int:
 
 
 @dataclass(frozen=True)
-class EnvParamsV1:
+class EnvParamsV1(_Geometry):
     """Parameters of ``ShearBand-v1`` (see ``ShearBandV1Env``'s Arguments).
 
     Attributes:
@@ -183,42 +186,14 @@ class EnvParamsV1:
                     f"{name} is not a keyword of {ENV_ID_V1}: v1 has one task, v0's "
                     f"'stress_limit' reward (task and work_cost are ShearBand-v0's)"
                 )
-        unknown = sorted(set(kwargs) - set(model_names) - set(_V1_OWN) - {"config"})
-        if unknown:
-            raise ValueError(
-                f"unknown keyword argument(s) {unknown} for {ENV_ID_V1}; allowed: "
-                f"{', '.join(model_names + list(_V1_OWN))}, config (plus render_mode, "
-                f"render_scale, and for the vector env num_envs, max_episode_steps, "
-                f"autoreset_mode, parallel)"
-            )
+        check_keywords(kwargs, [*model_names, *_V1_OWN, "config"], ENV_ID_V1)
         model_kw = {k: kwargs.pop(k) for k in [*model_names, "config"] if k in kwargs}
         model = EnvParams.from_kwargs(**model_kw).model  # v0's defaults and checks
         return cls(model=model, **kwargs)
 
     @property
-    def lx(self) -> int:
-        return self.model.lx
-
-    @property
-    def ly(self) -> int:
-        return self.model.ly
-
-    @property
-    def n_channels(self) -> int:
-        return self.base.n_channels
-
-    @property
-    def obs_shape(self) -> tuple[int, int, int]:
-        return self.base.obs_shape
-
-    @property
     def state_fields(self) -> tuple[str, ...]:
         return STATE_FIELDS if self.lookahead else BASE_STATE_FIELDS
-
-    @property
-    def noop_action(self) -> np.ndarray:
-        """The action whose refresh range is exactly the paper's ``(0.0, 1.0)``."""
-        return self.base.noop_action
 
     def observation_space(self) -> spaces.Dict:
         return spaces.Dict(
@@ -537,6 +512,7 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
+    _ENV_ID = ENV_ID_V1
 
     def __init__(
         self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
@@ -544,7 +520,7 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
         p = EnvParamsV1.from_kwargs(**kwargs)
         self.render_scale = _check_render(render_mode, self.metadata["render_modes"], render_scale)
         self.render_mode = render_mode
-        with _memory_guard(p.base, 1, vector=False):  # v0's: a ValueError naming lx and ly
+        with _memory_guard(p, 1, vector=False):  # v0's: a ValueError naming lx and ly
             self.observation_space = p.observation_space()
             self._core = _CoreV1(p, 1, parallel=False)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
@@ -586,41 +562,16 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
         terminated = bool(core.steps_left[0] == 0)
         return {k: v[0] for k, v in obs.items()}, float(r[0]), terminated, False, self._info()
 
-    def _info(self) -> dict[str, Any]:
-        s = self._stats
-        return {
-            "t": int(s["t"][0]),
-            "band": s["band"][0],
-            "band_density": float(s["band_density"][0]),
-            "avrho": float(s["avrho"][0]),
-            "hamming": float(s["hamming"][0]),
-            "stress_limit": float(s["stress_limit"][0]),
-            "rho_init": float(s["rho_init"][0]),
-            "steps_left": int(s["steps_left"][0]),
-            "cost": float(s["cost"][0]),
-        }
-
-    def render(self) -> np.ndarray | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() without a render_mode; pass render_mode='rgb_array' or 'human', e.g. "
-                f'gym.make("{ENV_ID_V1}", render_mode="rgb_array")'
-            )
-            return None
-        if not self._started:
-            raise RuntimeError("call reset() before render()")
-        if self.render_mode == "rgb_array":
-            return self._engine.rgb(0, self.render_scale)
-        self._render_human()
-        return None
-
-    # v0's matplotlib window, figure clean-up and pickling (a live figure is dropped)
+    # v0's info (entry 0 of each stats array), frames and matplotlib window, figure clean-up
+    # and pickling (a live figure is dropped)
+    _info = ShearBandEnv._info
+    render = ShearBandEnv.render
     _render_human = ShearBandEnv._render_human
     close = ShearBandEnv.close
     __getstate__ = ShearBandEnv.__getstate__
 
 
-class ShearBandV1VectorEnv(_Accessors, VectorEnv):
+class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
     """``num_envs`` independent ``ShearBand-v1`` lattices stepped by one numba call.
 
     The spaces, rewards and info are those of ``ShearBandV1Env`` (see its docstring), batched
@@ -651,75 +602,53 @@ class ShearBandV1VectorEnv(_Accessors, VectorEnv):
         render_scale, **kwargs: as for ``ShearBandV1Env``.
     """
 
-    metadata = {
-        "render_modes": ["rgb_array"],
-        "render_fps": RENDER_FPS,
-        "autoreset_mode": AutoresetMode.NEXT_STEP,
-    }
+    _ENV_ID = ENV_ID_V1
+    _PARAMS = EnvParamsV1
 
-    def __init__(
-        self,
-        num_envs: int = 1,
-        max_episode_steps: int | None = None,
-        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
-        render_mode: str | None = None,
-        render_scale: int = 8,
-        parallel: bool | str = "auto",
-        **kwargs: Any,
-    ) -> None:
-        p = EnvParamsV1.from_kwargs(**kwargs)
-        _setup_vector(self, num_envs, max_episode_steps, autoreset_mode, parallel, render_mode,
-                      render_scale)  # fmt: skip
+    def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any):
+        """``autoreset_mode``, ``render_mode``, ``render_scale``, ``parallel`` and the env's
+        keywords as for ``ShearBandVectorEnv`` (see the class docstring)."""
+        super().__init__(num_envs, max_episode_steps, **kwargs)
 
-        with _memory_guard(p.base, self.num_envs, vector=True):
-            self.single_observation_space = p.observation_space()
-            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-            self._core = _CoreV1(p, self.num_envs, parallel=parallel)
-            self._streams = _UniformStreams(self.num_envs, p.lx)
-        self._engine = self._core.engine
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self.noop_action = p.noop_action
-        self._autoreset = np.zeros(self.num_envs, np.bool_)
-        self._started = False
+    # --- the hooks of the native vector env (shear_env.shear_band._NativeVectorEnv) ---------
+    def _single_observation_space(self, params: EnvParamsV1) -> spaces.Dict:
+        return params.observation_space()
 
-    # --- reset -----------------------------------------------------------------------------
-    def reset(
-        self,
-        *,
-        seed: int | list[int | None] | None = None,
-        options: dict[str, Any] | None = None,
-    ) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
-        obs, stats, mask = self._reset(seed, options)
-        return obs, self._vector_info(stats, mask)
+    def _make_engine(self, params: EnvParamsV1, parallel: bool | str) -> _Engine:
+        self._core = _CoreV1(params, self.num_envs, parallel=parallel)
+        return self._core.engine
 
-    def _seeds(self, seed) -> list[int | None]:
-        """Per-sub-env seeds, as v0: None, an int ``s >= 0`` (``s + i``) or a list of
-        ``num_envs`` seeds (None keeps a sub-env's stream); anything else is a ValueError."""
-        n = self.num_envs
-        if isinstance(seed, list | tuple | np.ndarray) and np.ndim(seed) == 1:
-            seeds = [_check_seed(s) for s in seed]
-            if len(seeds) != n:
-                raise ValueError(f"a seed list needs num_envs={n} entries, got {len(seeds)}")
-            return seeds
-        first = _check_seed(seed)
-        if first is not None:
-            VectorEnv.reset(self, seed=first)
-        return [None if first is None else first + i for i in range(n)]
+    def _conditions(self, options: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
+        return _parse_conditions(options, self.num_envs, extra=("reset_mask",))
 
-    def _reset(self, seed, options):
-        """The reset as arrays: obs, stats, and the reset mask (None: all)."""
-        n = self.num_envs
-        rho, limit = _parse_conditions(options, n, extra=("reset_mask",))
-        mask = (options or {}).get("reset_mask")
-        if mask is not None:
-            mask = np.asarray(mask)
-            if mask.shape != (n,) or mask.dtype != np.bool_ or not mask.any():
-                raise ValueError(
-                    f"options['reset_mask'] must be a bool array of shape ({n},) with at least "
-                    f"one True entry, got {mask!r}"
-                )
-        return self._reset_parsed(self._seeds(seed), rho, limit, mask)
+    def _start(self, i: int, rng, rho: float = np.nan, limit: float = np.nan) -> None:
+        self._core.start(i, rng, rho, limit)
+
+    def _advance(self) -> None:
+        self._core.advance()
+
+    def _observe(self, rewards: bool):
+        return self._core.observe(rewards)
+
+    def _check_steppable(self, pending: np.ndarray | None) -> None:
+        ended = self._core.steps_left <= 0
+        if pending is not None:
+            ended &= ~pending
+        if ended.any():
+            raise RuntimeError(
+                f"sub-env(s) {np.flatnonzero(ended).tolist()} ended (budget used up); reset "
+                "them first, e.g. reset(options={'reset_mask': mask})"
+            )
+
+    def _terminated(self) -> np.ndarray:
+        return self._core.steps_left == 0
+
+    def _zero_pending(self, stats: dict[str, np.ndarray], pending: np.ndarray) -> None:
+        stats["cost"][pending] = 0.0
+
+    def _after_reset(self, fresh: dict, stats: dict, done: np.ndarray) -> dict:
+        fresh["cost"] = np.where(done, 0.0, stats["cost"])
+        return fresh
 
     def _reset_each(self, seeds: list[int | None], options: list[dict | None]):
         """Reset every sub-env, sub-env ``i`` with ``seeds[i]`` and its own single-env reset
@@ -729,101 +658,4 @@ class ShearBandV1VectorEnv(_Accessors, VectorEnv):
         parsed = [_parse_conditions(o or None, None) for o in options]
         rho = np.array([r[0] for r, _ in parsed])
         limit = np.array([s[0] for _, s in parsed])
-        return self._reset_parsed(self._seeds(seeds), rho, limit, None)
-
-    def _reset_parsed(self, seeds, rho, limit, mask):
-        idx = range(self.num_envs) if mask is None else np.flatnonzero(mask)
-        for i in idx:
-            self._reset_one(i, seeds[i], rho[i], limit[i])
-        self._autoreset[idx] = False
-        self._started = True
-        obs, _, stats = self._core.observe(rewards=False)
-        return obs, stats, mask
-
-    def _reset_one(self, i: int, seed=None, rho: float = np.nan, limit: float = np.nan) -> None:
-        if seed is not None or self._streams.gens[i] is None:
-            self._streams.seed(i, seeding.np_random(seed)[0])
-        self._core.start(i, self._streams.view(i), rho, limit)
-
-    # --- step ------------------------------------------------------------------------------
-    def step(self, actions: np.ndarray):
-        obs, rewards, term, trunc, stats, final = self._step(actions)
-        infos = self._vector_info(stats)
-        if final is not None:
-            done, final_obs, final_stats = final
-            fo = np.full(self.num_envs, None, dtype=object)
-            for k, i in enumerate(np.flatnonzero(done)):
-                fo[i] = {key: v[k] for key, v in final_obs.items()}
-            infos["final_obs"], infos["_final_obs"] = fo, done.copy()
-            infos["final_info"], infos["_final_info"] = self._vector_info(final_stats, done), done
-        return obs, rewards, term, trunc, infos
-
-    def _step(self, actions: np.ndarray):
-        """The step as arrays: obs, rewards, terminated, truncated, stats, final.
-
-        ``final`` is None, or for ``SAME_STEP`` when some sub-envs ended, ``(done, obs[done],
-        stats)``: their last observations (a dict) and their last stats before the reset.
-        """
-        if not self._started:
-            raise RuntimeError("call reset() before step()")
-        core = self._core
-        eng = core.engine
-        pending = None
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
-            pending = self._autoreset.copy()
-        ended = core.steps_left <= 0
-        if pending is not None:
-            ended &= ~pending
-        if ended.any():
-            raise RuntimeError(
-                f"sub-env(s) {np.flatnonzero(ended).tolist()} ended (budget used up); reset "
-                "them first, e.g. reset(options={'reset_mask': mask})"
-            )
-        if core.params.action_mode != "paper":
-            eng.set_actions(check_actions(actions, self.num_envs))
-        self._streams.next_rows(eng.u, skip=pending)
-        core.advance()
-        terminated = core.steps_left == 0
-        if self.max_episode_steps is None:
-            truncated = np.zeros(self.num_envs, np.bool_)
-        else:
-            truncated = eng.state.ts >= self.max_episode_steps
-        if pending is not None:  # these were stepped for nothing; their reset replaces it
-            for i in np.flatnonzero(pending):
-                self._reset_one(i)
-            terminated[pending] = False
-            truncated[pending] = False
-        obs, rewards, stats = core.observe(rewards=True)
-        if pending is not None:
-            rewards[pending] = 0.0
-            stats["cost"][pending] = 0.0
-        final = None
-        done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            final = (done, {k: v[done] for k, v in obs.items()}, stats)
-            for i in np.flatnonzero(done):
-                self._reset_one(i)
-            obs, _, fresh = core.observe(rewards=False)
-            fresh["cost"] = np.where(done, 0.0, stats["cost"])
-            stats = fresh
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._autoreset = done
-        return obs, rewards, terminated, truncated, stats, final
-
-    # Gymnasium's vector info (each key an array, 0 where masked out, and its "_key" mask)
-    _vector_info = ShearBandVectorEnv._vector_info
-
-    # --- the rest --------------------------------------------------------------------------
-    def render(self) -> tuple[np.ndarray, ...] | None:
-        if self.render_mode is None:
-            gym.logger.warn(
-                "render() without a render_mode; pass render_mode='rgb_array', e.g. "
-                f'gym.make_vec("{ENV_ID_V1}", num_envs=4, render_mode="rgb_array")'
-            )
-            return None
-        if not self._started:
-            raise RuntimeError("call reset() before render()")
-        return tuple(self._engine.rgb(i, self.render_scale) for i in range(self.num_envs))
-
-    def __repr__(self) -> str:
-        return f"ShearBandV1VectorEnv(num_envs={self.num_envs}, {self.params!r})"
+        return self._reset_parsed(self._seeds(seeds), (rho, limit), None)

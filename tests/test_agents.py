@@ -70,6 +70,8 @@ def test_smoke_training_subprocess_writes_the_run_directory(tmp_path):
     assert cfg["env_kwargs"] == {"ly": 8, "lx": 8}
     assert cfg["hyperparams"]["n_steps"] == 32 and cfg["trained_timesteps"] >= 256
     assert "agents.train" in (run_dir / "command.txt").read_text()
+    assert f"agents.train: run directory {run_dir}\n" in out.stderr  # the CLI logs to stderr
+    assert "(model: best on the validation seeds, at " in out.stderr
     text = (tmp_path / "m" / "ppo_tiny.json").read_text()
     side = loads_strict(text)
     assert len(side["train"]["learning_curve"]["timesteps"]) == 2
@@ -108,9 +110,57 @@ def test_two_trainings_with_the_same_seed_give_identical_parameters(tmp_path):
     assert any(not torch.equal(pa[k], pc[k]) for k in pa)
 
 
+# What the loader gave for the committed hyperparams.yml before it used YAML anchors (a custom
+# deep merge of `default` into each entry and a float hack): the file must still load to these.
+_V0 = {
+    "n_timesteps": 2000000, "n_envs": 16, "max_episode_steps": 256, "env_kwargs": {},
+    "policy": "MlpPolicy", "n_steps": 256, "batch_size": 1024, "n_epochs": 4,
+    "learning_rate": 0.0003, "gamma": 0.995, "gae_lambda": 0.95, "clip_range": 0.2,
+    "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
+    "policy_kwargs": {
+        "features_extractor": "lattice_cnn",
+        "features_extractor_kwargs": {
+            "features_dim": 128, "channels": [8, 16], "strides": [1, 1], "summary": True,
+        },
+        "net_arch": {"pi": [64], "vf": [64]}, "activation_fn": "tanh", "log_std_init": -1.0,
+    },
+}  # fmt: skip
+_V1 = {
+    "n_timesteps": 2000000, "n_envs": 64, "env_kwargs": {"lookahead": True},
+    "policy": "MultiInputPolicy", "n_steps": 12, "batch_size": 256, "n_epochs": 4,
+    "learning_rate": 0.0003, "gamma": 0.99, "gae_lambda": 0.95, "clip_range": 0.2,
+    "ent_coef": 0.0, "vf_coef": 0.5, "max_grad_norm": 0.5,
+    "policy_kwargs": {
+        "net_arch": {"pi": [64, 64], "vf": [64, 64]}, "activation_fn": "tanh",
+        "log_std_init": -1.0,
+    },
+}  # fmt: skip
+_V0_32 = json.loads(json.dumps(_V0))
+_V0_32["policy_kwargs"]["features_extractor_kwargs"]["strides"] = [2, 1]
+BEFORE_ANCHORS = {
+    ("ShearBand-v0", "16x16"): _V0,
+    ("ShearBand-v0", "32x32"): _V0_32,
+    ("ShearBand-v0", "8x8"): _V0,  # a size without an entry: the default
+    ("ShearBand-v1", "16x16"): _V1,
+    ("ShearBand-v1", "32x32"): {**_V1, "n_steps": 24, "batch_size": 512},
+    ("ShearBand-v1", "8x8"): _V1,
+}
+
+
+@pytest.mark.parametrize("key", sorted(BEFORE_ANCHORS), ids=" ".join)
+def test_the_anchored_hyperparameter_file_loads_as_before(key):
+    hp = load_hyperparams(*key)
+    # the same keys, order, values and types (3e-4 a float, 0.0 not 0) as before the anchors
+    assert json.dumps(hp) == json.dumps(BEFORE_ANCHORS[key])
+    hp["policy_kwargs"]["net_arch"]["pi"].append(1)  # aliases are copied, not shared
+    assert load_hyperparams(*key) == BEFORE_ANCHORS[key]
+
+
 def test_hyperparameters_merge_default_lattice_entry_and_overrides():
-    hp = load_hyperparams("ShearBand-v0", "32x32", ["learning_rate=1e-4", "env_kwargs.task=x"])
-    assert hp["learning_rate"] == pytest.approx(1e-4) and isinstance(hp["learning_rate"], float)
+    hp = load_hyperparams(
+        "ShearBand-v0", "32x32", ["learning_rate=!!float 1e-4", "env_kwargs.task=x"]
+    )
+    assert hp["learning_rate"] == 1e-4 and isinstance(hp["learning_rate"], float)
     assert hp["env_kwargs"]["task"] == "x"
     fk = hp["policy_kwargs"]["features_extractor_kwargs"]
     assert fk["strides"] == [2, 1] and fk["channels"] == [8, 16]  # 32x32 entry over default
@@ -118,6 +168,13 @@ def test_hyperparameters_merge_default_lattice_entry_and_overrides():
     assert parse_lattice("16x32") == (16, 32)
     with pytest.raises(ValueError, match="key=value"):
         load_hyperparams("ShearBand-v0", "16x16", ["n_steps"])
+    # YAML 1.1 reads 1e-4 as a string: the check says so and how to write it
+    from agents.train import check_hyperparams
+
+    hp = load_hyperparams("ShearBand-v0", "8x8", ["learning_rate=1e-4"])
+    assert hp["learning_rate"] == "1e-4"
+    with pytest.raises(ValueError, match=r"learning_rate must be .*, got '1e-4' \(YAML"):
+        check_hyperparams(hp, {"ly": 8, "lx": 8})
 
 
 @pytest.mark.parametrize("lattice", ["site", "tilted"])
@@ -191,9 +248,10 @@ def test_committed_model_loads_and_replays_its_evaluation(model):
     assert ev["comparison"]["random"]["ppo_better_by_3_sem"]
 
 
+@pytest.mark.slow  # the default run replays each model's first episode (the test above)
 @pytest.mark.skipif(not MODELS, reason="no committed models")
 @pytest.mark.parametrize("model", MODELS, ids=[m.stem for m in MODELS])
-def test_committed_model_reproduces_the_committed_ppo_returns(model):
+def test_committed_model_reproduces_all_the_committed_ppo_returns(model):
     # The committed evaluation was made with the SB3 zips before their conversion; the converted
     # model replays all of its held-out episodes in the same vector env (the same batch, so the
     # same float rounding): equal returns on this machine, to 1e-9 on another CPU.
@@ -381,13 +439,18 @@ def test_train_checks_everything_before_the_work_starts(tmp_path, monkeypatch, c
     assert not (tmp_path / "runs").exists()  # no run directory was made
 
 
-def test_train_cli_reports_a_bad_argument_and_exits(tmp_path):
+def test_train_cli_reports_a_bad_argument_and_exits(tmp_path, capsys):
     from agents.train import main
 
     with pytest.raises(SystemExit) as e:
         main(["--total-timesteps", "-5", "--run-root", str(tmp_path / "runs")])
-    assert e.value.code == "agents.train: total_timesteps must be >= 1, got -5"
+    assert e.value.code == 2  # a usage error, as argparse's and tyro's
+    err = capsys.readouterr().err
+    assert err == "agents.train: error: total_timesteps must be >= 1, got -5\n"
     assert not (tmp_path / "runs").exists()
+    with pytest.raises(SystemExit) as e:  # tyro's own parse error: the same status
+        main(["--progress-bar", "maybe", "--run-root", str(tmp_path / "runs")])
+    assert e.value.code == 2 and "expected true or false, got 'maybe'" in capsys.readouterr().err
 
 
 def test_hyperparameter_checks_follow_ppos_signature():

@@ -267,9 +267,23 @@ def test_bad_step_and_run_inputs_keep_the_state():
     ],
 )
 def test_run_ensemble_rejects_bad_arguments(kwargs, match):
-    args = dict(config=core.ModelConfig(lx=6, ly=6), steps=100, samples=2, seed=0) | kwargs
+    args = dict(steps=100, samples=2, seed=0) | kwargs
     with pytest.raises(ValueError, match=match):
-        core.run_ensemble(**args)
+        core.run_ensemble(core.ModelConfig(lx=6, ly=6), **args)
+
+
+def test_run_ensemble_runs_a_plan_and_refuses_plan_arguments_beside_it():
+    cfg = core.ModelConfig(lx=6, ly=6)
+    plan = core.plan_ensemble(cfg, 50, 3, seed=4, observables=("avrho", "hamming"))
+    a = core.run_ensemble(plan, threads=1)
+    b = core.run_ensemble(cfg, 50, 3, 4, ("avrho", "hamming"), threads=1)
+    assert a.data.keys() == b.data.keys()
+    for k in a.data:
+        np.testing.assert_array_equal(a.data[k], b.data[k])
+    with pytest.raises(ValueError, match="the plan already fixes .*samples"):
+        core.run_ensemble(plan, samples=5)
+    with pytest.raises(TypeError, match="run_ensemble: .*unexpected keyword.*'sample'"):
+        core.run_ensemble(cfg, 50, sample=5)
 
 
 def test_avrho_undefined_for_a_single_row_is_a_clear_error():

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import core
-from core.ensemble import _Runner
+from core.ensemble.runner import BatchRun, _merge, _Runner
 
 LX, SAMPLES, SEED = 48, 6, 3
 RUN_SECONDS = 6.0  # how long the interrupted rollout lasts at the measured speed
@@ -33,7 +33,7 @@ def sized_reference():
     A fixed step count would make the kill race the run: on a quiet machine the whole rollout
     could finish before it is killed. Measuring first keeps the run ~RUN_SECONDS long anywhere.
     """
-    from shearband.cli import ROLLOUT_OBSERVABLES
+    from shearband.cli.rollout import ROLLOUT_OBSERVABLES
 
     cfg = core.ModelConfig(lx=LX, ly=LX)
     kw = dict(observables=ROLLOUT_OBSERVABLES)
@@ -105,13 +105,13 @@ def test_resume_from_an_in_process_checkpoint_at_every_block(tmp_path):
             if r.current is None:
                 if r.next_lo >= plan.samples:
                     break
-                r.current = core.ensemble.BatchRun(plan, r.next_lo, min(5, r.next_lo + 2))
+                r.current = BatchRun(plan, r.next_lo, min(5, r.next_lo + 2))
                 r.current.block = 37
                 r.next_lo = r.current.hi
             r.current.advance()
             blocks += 1
             if r.current.finished:
-                core.ensemble._merge(r.data, r.current.data(), r.current.lo)
+                _merge(r.data, r.current.data(), r.current.lo)
                 r.current = None
         r.save_checkpoint()
         got = core.resume_ensemble(tmp_path / "ck.npz")
@@ -123,7 +123,7 @@ def test_truncated_or_corrupt_checkpoint_is_a_clear_error(tmp_path):
     cfg = core.ModelConfig(lx=8, ly=8)
     plan = core.plan_ensemble(cfg, 100, 2, 0)
     r = _Runner(plan, 2, "test", tmp_path / "ck.npz", 1.0)
-    r.current = core.ensemble.BatchRun(plan, 0, 2)
+    r.current = BatchRun(plan, 0, 2)
     r.current.advance(10)
     p = r.save_checkpoint()
     data = bytearray(p.read_bytes())

@@ -519,10 +519,10 @@ def test_reproduce_checks_its_arguments_before_any_work(kwargs, words, tmp_path)
 
 
 def test_reproduce_cli_refuses_a_bad_figure_before_starting_a_cluster(tmp_path, monkeypatch):
-    import core.ensemble.sweep
+    import core.ensemble
 
     started = []
-    monkeypatch.setattr(core.ensemble.sweep, "open_client", lambda *a, **k: started.append(a))
+    monkeypatch.setattr(core.ensemble, "open_client", lambda *a, **k: started.append(a))
     with pytest.raises(SystemExit, match="unknown figure"):
         main(["reproduce", "fig99", "--cluster", "local", "--out", str(tmp_path / "o")])
     assert not started
@@ -569,8 +569,7 @@ def test_reproduce_holds_the_output_lock_for_its_whole_run(tmp_path, monkeypatch
     targets = tuple(
         dataclasses.replace(t, draw=probe) if t.name == "fig6" else t for t in R.TARGETS
     )
-    monkeypatch.setattr(R, "TARGETS", targets)
-    monkeypatch.setattr(R, "_BY_NAME", {t.name: t for t in targets})
+    monkeypatch.setattr(R.targets, "TARGETS", targets)
     R.reproduce(["fig6"], "tiny", out, progress=False, log=lambda s: None)
     assert seen and "in use" in seen[0]
     with output_lock(out):  # released at the end

@@ -26,7 +26,10 @@ import pytest
 
 import core
 import core.ensemble as E
-from core.ensemble.sweep import Sweep, run_sweep
+from core.ensemble import Sweep, run_sweep
+from core.ensemble import checkpoint as EC
+from core.ensemble import runner as ER
+from core.ensemble import storage as ES
 from shearband.cli import main
 
 LX, LY, STEPS, SAMPLES, SEED = 8, 6, 60, 4, 7
@@ -58,8 +61,8 @@ def _same(a, b):
 
 def _crash_after(monkeypatch, blocks):
     """Blocks of 7 steps; the ``blocks``-th kernel call dies."""
-    monkeypatch.setattr(E, "_block_steps", lambda plan, n: 7)
-    real = E.BatchRun.advance
+    monkeypatch.setattr(ER, "_block_steps", lambda plan, n: 7)
+    real = ER.BatchRun.advance
     calls = {"n": 0}
 
     def advance(self, max_steps=None):
@@ -68,8 +71,8 @@ def _crash_after(monkeypatch, blocks):
             raise Crash
         return real(self, max_steps)
 
-    monkeypatch.setattr(E.BatchRun, "advance", advance)
-    return lambda: monkeypatch.setattr(E.BatchRun, "advance", real)
+    monkeypatch.setattr(ER.BatchRun, "advance", advance)
+    return lambda: monkeypatch.setattr(ER.BatchRun, "advance", real)
 
 
 @pytest.fixture
@@ -196,7 +199,7 @@ def test_the_first_checkpoint_is_written_at_the_start(tmp_path, monkeypatch):
 def test_a_failed_checkpoint_write_warns_keeps_the_previous_one_and_retries(
     tmp_path, monkeypatch, err
 ):
-    monkeypatch.setattr(E, "_block_steps", lambda plan, n: 7)
+    monkeypatch.setattr(ER, "_block_steps", lambda plan, n: 7)
     ck = tmp_path / "ck.npz"
     real, calls, seen = np.savez, {"n": 0}, []
 
@@ -204,7 +207,7 @@ def test_a_failed_checkpoint_write_warns_keeps_the_previous_one_and_retries(
         calls["n"] += 1
         if calls["n"] in (2, 3):  # the second and third checkpoints fail half-way
             f.write(b"half a checkpoint")
-            seen.append(E.read_npz(ck, E.CHECKPOINT_FORMAT, "checkpoint")[1]["next_lo"])
+            seen.append(E.read_npz(ck, EC.CHECKPOINT_FORMAT, "checkpoint")[1]["next_lo"])
             raise OSError(err, os.strerror(err))
         return real(f, **arrays)
 
@@ -426,11 +429,11 @@ def _mid_checkpoint(path: Path) -> tuple[E.EnsemblePlan, object]:
     cfg = core.ModelConfig(lx=LX, ly=LY)
     kw = dict(observables=ALL_OBS, snapshot_times=[0, 10, STEPS], snapshot_samples=3)
     plan = core.plan_ensemble(cfg, STEPS, SAMPLES, SEED, **kw)
-    r = E._Runner(plan, 2, "test", path, 1.0)
-    first = E.BatchRun(plan, 0, 2)
+    r = ER._Runner(plan, 2, "test", path, 1.0)
+    first = ER.BatchRun(plan, 0, 2)
     first.run()
-    E._merge(r.data, first.data(), 0)
-    r.current = E.BatchRun(plan, 2, 4)
+    ER._merge(r.data, first.data(), 0)
+    r.current = ER.BatchRun(plan, 2, 4)
     r.next_lo = 4
     r.current.advance(13)
     r.save_checkpoint()
@@ -531,10 +534,10 @@ def test_an_array_edited_after_writing_fails_its_digest(tmp_path, kind):
     p = tmp_path / "x.npz"
     if kind == "checkpoint":
         _mid_checkpoint(p)
-        name, fmt = "data__avrho", E.CHECKPOINT_FORMAT
+        name, fmt = "data__avrho", EC.CHECKPOINT_FORMAT
     elif kind == "result":
         _result_file(p)
-        name, fmt = "obs__avrho", E.FORMAT
+        name, fmt = "obs__avrho", ES.FORMAT
     else:
         run_sweep(_small_sweep(), tmp_path)
         p = sorted((tmp_path / "chunks").glob("*/*.npz"))[0]
@@ -600,11 +603,11 @@ def test_an_edited_sweep_chunk_is_moved_aside_and_recomputed(tmp_path, capsys, c
     p = sweep.points[0]
     chunk = sorted((tmp_path / "chunks" / p.name).glob("*.npz"))[1]
     _edit(chunk, *CHUNK_EDITS[case])
-    counts = run_sweep(sweep, tmp_path)
+    with pytest.warns(core.ensemble.ChunkWarning, match="unusable"):
+        counts = run_sweep(sweep, tmp_path)
     assert counts["computed"] == 1 and counts["reused"] == 1
-    assert "unusable" in capsys.readouterr().err
     assert chunk.with_suffix(".corrupt").exists()
-    c = p.plan
+    c = p
     ref = core.run_ensemble(c.config, c.steps, c.samples, c.seed, c.observables)
     _same(core.load_result(tmp_path / f"{p.name}.npz"), ref)
 
@@ -699,7 +702,7 @@ def test_counts_that_hung_are_refused_at_parse_time(tmp_path, args, words):
     ids=["lattice", "activity", "snapshots", "hamming_hist", "samples"],
 )
 def test_a_run_that_does_not_fit_the_memory_is_refused_before_it_allocates(monkeypatch, kw, words):
-    monkeypatch.setattr(E, "available_memory", lambda: 100 << 20, raising=False)
+    monkeypatch.setattr(ER, "available_memory", lambda: 100 << 20)
     cfg = core.ModelConfig(lx=kw.pop("lx"), ly=kw.pop("ly"))
     steps = 50
     times = np.arange(steps + 1)
@@ -714,7 +717,7 @@ def test_a_run_that_does_not_fit_the_memory_is_refused_before_it_allocates(monke
 
 
 def test_the_default_batch_shrinks_to_fit_before_a_run_is_refused(monkeypatch):
-    monkeypatch.setattr(E, "available_memory", lambda: 300 << 20, raising=False)
+    monkeypatch.setattr(ER, "available_memory", lambda: 300 << 20)
     plan = core.plan_ensemble(core.ModelConfig(lx=2048, ly=2048), 1, 8, 0, ("band_density",))
     threads, bs = E.prepare_run(plan)
     # 7 lattices of 36 MiB would be the default (256 MiB): only what fits half the room is taken
@@ -729,7 +732,7 @@ def test_the_default_batch_shrinks_to_fit_before_a_run_is_refused(monkeypatch):
 def test_huge_lattices_get_a_message_not_an_oom_kill(tmp_path, lx, ly, words):
     if words == "":  # 16384 x 16384 fits some machines; elsewhere it must be refused
         need = 16384 * 16384 * 9 * 2 + 8 * 16384 * 16384 * 4 * 3
-        avail = E.available_memory()
+        avail = ER.available_memory()
         if avail is None or avail > need:
             pytest.skip("this machine has the memory for a 16384 x 16384 rollout")
         words = "lx=16384"
@@ -911,9 +914,9 @@ def test_sweep_file_messages_name_the_file_and_the_key(tmp_path):
 def test_natural_sweep_spellings_give_the_points_they_say(grid, names):
     sweep = Sweep.from_dict({"steps": 5, "samples": 1, "observables": "avrho", "grid": grid})
     assert [p.name for p in sweep.points] == names
-    assert all(p.plan.observables == ("avrho",) for p in sweep.points)
+    assert all(p.observables == ("avrho",) for p in sweep.points)
     if "refresh" in grid and len(names) == 1:
-        assert sweep.points[0].plan.config.refresh == (0.1, 0.9)
+        assert sweep.points[0].config.refresh == (0.1, 0.9)
 
 
 # --- 6. The trust model of distributed runs (docs) -----------------------------------------
@@ -975,7 +978,7 @@ def _outcome(kind, data: bytes, files, where: Path):
         chunk.write_bytes(data)
         counts = run_sweep(sweep, out)
         point = sweep.points[0]
-        c = point.plan
+        c = point
         ref = core.run_ensemble(c.config, c.steps, c.samples, c.seed, c.observables)
         _same(core.load_result(out / f"{point.name}.npz"), ref)
         return "refused" if counts["computed"] else "used"

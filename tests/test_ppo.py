@@ -4,7 +4,9 @@ against naive twins, save/load through ``agents.load_policy``, the committed v1 
 
 from __future__ import annotations
 
+import dataclasses
 import json
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -16,6 +18,7 @@ torch = pytest.importorskip("torch")
 pytest.importorskip("safetensors")
 
 import agents  # noqa: E402
+from agents import _cli  # noqa: E402
 from agents import ppo as P  # noqa: E402
 from shear_env import reference as R  # noqa: E402
 from shear_env import refresh_from_action  # noqa: E402
@@ -219,12 +222,34 @@ def test_command_line_reports_bad_arguments_without_a_traceback():
     assert "Traceback" not in out.stderr
 
 
-def test_parse_args_reads_every_field_and_its_help():
-    args = P.parse_args(["--lattice", "32x32", "--anneal-lr", "false", "--env-kwargs", "budget=8"])
+def test_the_command_line_reads_every_field_and_its_help(capsys):
+    argv = ["--lattice", "32x32", "--anneal-lr", "false", "--env-kwargs", "budget=8"]
+    args = _cli.parse_args(P.Args, argv, "prog", "d")
     assert args.lattice == "32x32" and args.anneal_lr is False and args.env_kwargs == ["budget=8"]
     assert P.parse_env_kwargs(args.env_kwargs) == {"budget": 8}
-    assert set(P.field_docs(P.Args)) == {f for f in P.Args.__dataclass_fields__}
-    assert P.parse_args(P.argv_of(args)) == args
+    assert _cli.parse_args(P.Args, _cli.argv_of(args), "prog", "d") == args
+    for text, value in (("TRUE", True), ("yes", True), ("0", False), ("Off", False)):
+        assert _cli.parse_args(P.Args, ["--norm-adv", text], "prog", "d").norm_adv is value
+    with pytest.raises(SystemExit) as e:
+        _cli.parse_args(P.Args, ["--help"], "prog", "d")
+    assert e.value.code == 0
+    out = " ".join(capsys.readouterr().out.split())
+    for name in P.Args.__dataclass_fields__:  # every field a flag, with its docstring's start
+        assert f"--{name.replace('_', '-')} " in out, name
+    assert "the experiment's name, part of the run directory's name" in out
+
+
+@pytest.mark.parametrize("stem", ["ShearBand-v1_16x16", "ShearBand-v1_32x32", "ppo_16x16"])
+def test_the_committed_models_commands_parse_back_to_their_arguments(stem):
+    meta = json.loads((ROOT / "agents" / "models" / f"{stem}.json").read_text())
+    if stem.startswith("ppo_"):  # agents.train's (v0): its arguments are recorded in train
+        T = pytest.importorskip("agents.train")
+        cls, recorded = T.Args, dict(meta["train"]["args"])
+        recorded["hyperparams"] = str(T.HYPERPARAMS)  # recorded repo-relative
+    else:
+        cls, recorded = P.Args, meta["hyperparams"]
+    argv = shlex.split(meta["command"])[3:]  # after "python -m agents.X"
+    assert dataclasses.asdict(_cli.parse_args(cls, argv, "prog", "d")) == recorded
 
 
 @pytest.mark.parametrize("size", sorted(MODELS))

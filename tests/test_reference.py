@@ -338,13 +338,15 @@ def _no_nan(x):
     raise ValueError(f"non-strict JSON constant {x}")
 
 
-def test_cli_json_is_strict_and_complete(tmp_path, capsys, monkeypatch):
+def test_cli_json_is_strict_and_complete(tmp_path, capsys, monkeypatch, caplog):
+    caplog.set_level("INFO", logger="shear_env.reference")
     out = tmp_path / "ref.json"
     pols = "noop,openloop,greedy,planner"
     argv = ["--lx", "4", "--ly", "4", "--seeds", "0:3", "--tune-seeds", "0:2", "--policies",
             pols, "--json", "--out", str(out), "--no-progress"]  # fmt: skip
     assert R.main(argv) == 0
-    run = json.loads(capsys.readouterr().out, parse_constant=_no_nan)
+    run = json.loads(capsys.readouterr().out, parse_constant=_no_nan)  # stdout: the JSON alone
+    assert "upper bound" in caplog.text  # the table goes to the log
     assert run["command"].startswith("python -m shear_env.reference --lx 4")
     assert str(tmp_path) not in run["command"].replace(str(out), "")
     assert run["seeds"] == [0, 1, 2] and run["config"]["env"] == "ShearBand-v1"
@@ -370,7 +372,7 @@ def test_cli_json_is_strict_and_complete(tmp_path, capsys, monkeypatch):
         (["--seeds", "5:5"], "--seeds must satisfy 0 <= START < STOP"),
         (["--seeds", "a:b"], "--seeds must be a range START:STOP"),
         (["--tune-seeds=-1:3"], "--tune-seeds must satisfy"),
-        (["--lx", "1"], "must be a whole number >= 2"),
+        (["--lx", "1"], "argument --lx: must be a whole number in [2, 2147483647], got '1'"),
         (["--options", "rho_init=1.5"], "rho_init must lie in"),
         (["--options", "foo=1"], "takes rho_init and stress_limit"),
         (["--options", "rho_init"], "KEY=VALUE"),
@@ -380,8 +382,8 @@ def test_cli_json_is_strict_and_complete(tmp_path, capsys, monkeypatch):
         (["--env", "ShearBand-v0", "--options", "rho_init=0.1"], "takes no --options"),
         (["--env-kwargs", "lattice=hexagonal"], "lattice must be one of"),
         (["--env-kwargs", "action_mode=paper"], "may not set action_mode"),
-        (["--horizon", "0"], "must be a whole number >= 1"),
-        (["--trace", "-1"], "--trace must be >= 0"),
+        (["--horizon", "0"], "argument --horizon: must be a whole number in [1, "),
+        (["--trace", "-1"], "argument --trace: must be a whole number in [0, "),
         (["--out", "no/such/folder/x.json"], "--out must be a file in an existing folder"),
         (["--figures", "figs"], "--figures draws the runs of an existing --out FILE"),
     ],

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import json
+import logging
 import math
+import zlib
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -11,6 +14,8 @@ import pytest
 import core
 from shearband import reproduce as R
 from shearband.cli import main
+from shearband.reproduce.presets import check_preset, load_preset
+from shearband.reproduce.runs import cache_record, run_seed
 
 PNG = b"\x89PNG\r\n\x1a\n"
 
@@ -34,19 +39,73 @@ def test_targets_follow_the_papers_numbering():
 
 def test_presets_build_valid_plans_and_quick_stays_quick():
     for preset in R.PRESETS:
-        ctx = R.Context(preset, R.Path("."))
-        specs = R.plan(list(R.TARGETS), ctx)
-        assert len({s.key for s in specs}) == len(specs)
-        for s in specs:
-            assert isinstance(s.config, core.ModelConfig) and s.steps >= 0 and s.samples >= 1
-    quick = sum(s.cost for s in R.plan(list(R.TARGETS), R.Context("quick", R.Path("."))))
-    paper = sum(s.cost for s in R.plan(list(R.TARGETS), R.Context("paper", R.Path("."))))
+        ctx = R.Context(preset, Path("."))
+        plans = R.plan(list(R.TARGETS), ctx)
+        assert len({p.name for p in plans}) == len(plans)
+        for p in plans:
+            assert isinstance(p, core.ensemble.EnsemblePlan) and p.steps >= 0 and p.samples >= 1
+            assert p.seed == run_seed(p.name, 0) == zlib.crc32(p.name.encode())
+    quick = sum(map(R.cost, R.plan(list(R.TARGETS), R.Context("quick", Path(".")))))
+    paper = sum(map(R.cost, R.plan(list(R.TARGETS), R.Context("paper", Path(".")))))
     assert quick < 7e11  # about 6 minutes of two cores at ~1.5e9 element-steps/s
     assert paper > 100 * quick
     # the paper's own sizes
     pp = R.PARAMS["paper"]
     assert pp["maps"]["L"] == 256 and pp["sizes"]["L"] == (32, 64, 128, 256, 512)
     assert pp["pdt"]["cases"][0][:2] == (64, 10_000) and pp["rough"]["L"] == (64, 128, 256, 512)
+
+
+def _preset_text(name):
+    import tomllib
+
+    return tomllib.loads(
+        (Path(R.__file__).parent / "presets" / f"{name}.toml").read_text(encoding="utf-8")
+    )
+
+
+@pytest.mark.parametrize(
+    ("edit", "words"),
+    [
+        (lambda d: d.pop("maps"), r"missing section\(s\) \['maps'\]"),
+        (lambda d: d.update(extra={}), r"unknown section\(s\) \['extra'\]"),
+        (lambda d: d["age"].pop("t_age"), r"\[age\] .*missing key\(s\) \['t_age'\]"),
+        (lambda d: d["age"].update(tage=3), r"\[age\] has unknown key\(s\) \['tage'\]"),
+        (lambda d: d["age"].update(L=0), r"\[age\] L = 0: must be a whole number >= 1"),
+        (lambda d: d["age"].update(L=True), r"\[age\] L = True: must be a whole number"),
+        (lambda d: d["long"].update(tmax_Ly="1e4"), r"\[long\] tmax_Ly = '1e4': must be a fin"),
+        (lambda d: d["high"].update(rho=[]), r"\[high\] rho = \[\]: must be a non-empty list"),
+        (lambda d: d["pdt"].update(cases=[[64, 100]]), r"\[pdt\] cases = .*\[L, t, samples\]"),
+        (lambda d: d["sizes"]["samples"].pop(), r"\[sizes\] lists of one length.*L has 2"),
+        (lambda d: d.update(maps=3), r"maps must be a table \[maps\]"),
+    ],
+)
+def test_a_bad_preset_is_refused_naming_its_section_and_key(edit, words):
+    d = _preset_text("tiny")
+    assert check_preset(d, "tiny.toml") == R.PARAMS["tiny"]  # the file as shipped is valid
+    edit(d)
+    with pytest.raises(ValueError, match=words):
+        check_preset(d, "tiny.toml")
+    with pytest.raises(ValueError, match="preset must be one of quick, paper, tiny"):
+        load_preset("huge")
+
+
+def test_presets_are_immutable_tuples_of_the_files_values():
+    tiny = R.PARAMS["tiny"]
+    assert tiny["sizes"]["L"] == (8, 16) and tiny["pdt"]["cases"][0] == (16, 200, 8)
+    assert isinstance(tiny["long"]["tmax_Ly"], int) and isinstance(tiny["long"]["ratios"][0], float)
+    assert load_preset("paper") == R.PARAMS["paper"]
+
+
+def test_a_runs_seed_is_the_base_seed_above_the_crc_of_its_name():
+    ctx = R.Context("tiny", Path("."), seed=3)
+    for p in R.plan(list(R.TARGETS), ctx):
+        assert p.seed == 3 * 2**32 + zlib.crc32(p.name.encode())
+        rec = cache_record(p)
+        assert rec["key"] == p.name and rec["seed"] == p.seed
+        assert rec["snapshot_times"] is None or "snapshots" in p.observables
+    # the same key gets the same seed whatever else is run; other keys get other seeds
+    names = [p.name for p in R.plan(list(R.TARGETS), ctx)]
+    assert len({run_seed(n, 3) for n in names}) == len(names)
 
 
 def test_tiny_figures_write_results_pngs_and_sane_numbers(tmp_path):
@@ -92,8 +151,26 @@ def test_cli_records_the_command_and_rejects_bad_figures(tmp_path, capsys):
     assert r.meta["command"] == "shearband " + " ".join(argv)
     m = json.loads((out / "metrics.json").read_text())["targets"]["fig7"]["metrics"]
     assert m["sum_n_a_equals_t"] is True  # sigma_cum(L_y - 1) = t
+    lines = capsys.readouterr().out.splitlines()  # the CLI prints the progress lines
+    assert lines[0] == "shearband reproduce: 1 target(s), 1 run(s), preset tiny, ~" + (
+        f"{R.cost(R.plan(R.resolve(['fig7']), R.Context('tiny', out, 3))[0]):.3g} "
+        f"element-steps -> {out}"
+    )
+    assert lines[1].startswith("fig7 (age): a) n_a(y) up to t = 1000")
+    assert lines[-1].startswith(f"wrote {out / 'metrics.json'} and {out / 'summary.md'} (")
     with pytest.raises(SystemExit, match="unknown figure"):
         main(["reproduce", "fig2", "--preset", "tiny", "--out", str(out)])
+
+
+def test_the_library_logs_instead_of_printing(tmp_path, capsys, caplog):
+    with caplog.at_level(logging.INFO, logger="shearband.reproduce"):
+        R.reproduce(["fig7"], "tiny", tmp_path, progress=False)
+    assert capsys.readouterr().out == ""
+    said = [r.getMessage() for r in caplog.records if r.name.startswith("shearband.reproduce")]
+    assert said[0].startswith("shearband reproduce: 1 target(s), 1 run(s), preset tiny")
+    assert any(s.startswith("  run age_L16_t256_s2: site 16x16") for s in said)
+    with pytest.raises(ValueError, match="no saved result for 'age_L16_t256_s2'"):
+        R.reproduce(["fig7"], "tiny", tmp_path, seed=1, run=False, log=lambda s: None)
 
 
 def _synthetic_wide(ell: float, theta: float, lys=(5, 10, 20, 40, 80, 160), smax=1e4):
@@ -154,7 +231,7 @@ def test_durable_sweep_path_equals_the_direct_runs_and_resumes(tmp_path):
     """The paper preset's path (one durable sweep, here on a loopback LocalCluster) gives the
     same ensembles as running each spec directly; a rerun computes nothing."""
     pytest.importorskip("dask.distributed")
-    from core.ensemble.sweep import open_client
+    from core.ensemble import open_client
 
     direct = tmp_path / "direct"
     R.reproduce(["fig6"], "tiny", direct, progress=False, log=lambda s: None)

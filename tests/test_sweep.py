@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 import core
-from core.ensemble.sweep import Sweep, open_client, run_sweep
+from core.ensemble import Sweep, open_client, run_sweep
 
 pytest.importorskip("dask.distributed")
 
@@ -37,7 +37,7 @@ def test_sweep_points_equal_direct_ensembles_and_rerun_reuses_everything(tmp_pat
     assert counts == {"computed": 12, "reused": 0, "points": 4}
     for p in sweep.points:
         got = core.load_result(tmp_path / f"{p.name}.npz")
-        c = p.plan
+        c = p
         ref = core.run_ensemble(c.config, c.steps, c.samples, c.seed, c.observables)
         _assert_same(got, ref)
     assert run_sweep(sweep, tmp_path) == {"computed": 0, "reused": 12, "points": 4}
@@ -53,9 +53,9 @@ def test_sweep_recomputes_only_missing_and_corrupt_chunks(tmp_path, capsys):
     data = chunks[1].read_bytes()
     chunks[1].write_bytes(data[: len(data) // 2])  # truncated by a crash of the disk
     keep = chunks[2].stat().st_mtime_ns
-    counts = run_sweep(sweep, tmp_path)
+    with pytest.warns(core.ensemble.ChunkWarning, match="unusable"):
+        counts = run_sweep(sweep, tmp_path)
     assert counts["computed"] == 2 and counts["reused"] == 10
-    assert "unusable" in capsys.readouterr().err
     assert chunks[1].with_suffix(".corrupt").exists()
     assert chunks[2].stat().st_mtime_ns == keep  # finished work is never redone
     _assert_same(core.load_result(tmp_path / f"{p.name}.npz"), ref)
@@ -99,7 +99,7 @@ def test_sweep_survives_a_worker_killed_mid_run_and_keeps_finished_chunks(tmp_pa
     for f, m in before.items():
         assert f.stat().st_mtime_ns == m
     for p in sweep.points:
-        c = p.plan
+        c = p
         ref = core.run_ensemble(c.config, c.steps, c.samples, c.seed, c.observables)
         _assert_same(core.load_result(tmp_path / f"{p.name}.npz"), ref)
 

@@ -120,6 +120,6 @@ def test_v1_cli_reports_a_bad_hp_and_exits(tmp_path):
     cmd = [sys.executable, "-m", "agents.train", "--env-id", V1, "--lattice", "8x8"]
     cmd += ["--run-root", str(tmp_path / "runs"), "--hp", "gamma=2"]
     out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 1
-    assert "agents.train: hyperparameter gamma must be a number in (0, 1]" in out.stderr
+    assert out.returncode == 2
+    assert "agents.train: error: hyperparameter gamma must be a number in (0, 1]" in out.stderr
     assert not (tmp_path / "runs").exists()

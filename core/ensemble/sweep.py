@@ -29,13 +29,12 @@ the key (``s.toml: grid.lx = inf: lx must be a finite whole number >= 1, got inf
 
 from __future__ import annotations
 
-import contextlib
 import itertools
-import math
 import os
 import re
 import sys
 import tomllib
+import warnings
 from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
@@ -44,46 +43,49 @@ import numpy as np
 
 from .._version import __version__
 from ..config import (
-    BOUNDARIES,
-    DTYPES,
-    LATTICES,
+    CHOICES,
     MAX_SIDE,
     MAX_STEPS,
-    SEARCHES,
     ModelConfig,
     check_choice,
+    check_keys,
     check_refresh,
     check_unit,
     check_whole,
 )
-from . import (
+from .checkpoint import _Check, _check_data
+from .plan import (
     DEFAULT_OBSERVABLES,
     MAX_SAMPLES,
     MAX_SEED,
     OBSERVABLES,
     EnsemblePlan,
-    _Check,
     _check_count,
-    _check_data,
+    plan_ensemble,
+)
+from .runner import (
     _check_threads,
     _merge,
     _progress,
     _result,
     _run_batch_task,
-    atomic_savez,
     check_run_memory,
     memory_parts,
-    output_lock,
-    plan_ensemble,
-    read_npz,
 )
+from .storage import atomic_savez, output_lock, read_npz
 
 CHUNK_FORMAT = "shearband-chunk-1"
+
+
 #: The most LocalCluster worker processes (``--workers``).
-MAX_WORKERS = 1024
+
+
 _CONFIG_FIELDS = {f.name for f in fields(ModelConfig)}
+
+
 _SWEEP_KEYS = {"steps", "steps_per_ly", "samples", "chunk", "observables", "grid", "name"}
-_CHOICES = {"lattice": LATTICES, "boundary": BOUNDARIES, "dtype": DTYPES, "search": SEARCHES}
+
+
 _WHOLE = {"lx": 1, "ly": 1, "window": 1, "exact_every": 1, "generation": 0, "seed": 0}
 
 
@@ -110,8 +112,8 @@ def _grid_values(key: str, value) -> list[tuple[Any, Any]]:
     out = []
     for raw in values:
         try:
-            if key in _CHOICES:
-                v = check_choice(raw, key, _CHOICES[key])
+            if key in CHOICES:
+                v = check_choice(raw, key, CHOICES[key])
             elif key in _WHOLE:
                 v = check_whole(raw, key, _WHOLE[key], MAX_SEED if key == "seed" else MAX_SIDE)
             elif key == "rho_init":
@@ -126,30 +128,40 @@ def _grid_values(key: str, value) -> list[tuple[Any, Any]]:
     return out
 
 
-@dataclass(frozen=True)
-class SweepPoint:
-    name: str
-    plan: EnsemblePlan
+_POINT_NAME = re.compile(r"^[A-Za-z0-9_=+,-][A-Za-z0-9._=+,-]*$")
+
+
+class ChunkWarning(RuntimeWarning):
+    """A stored chunk could not be used (edited, truncated, from another sweep): it is moved
+    aside as ``*.corrupt`` and recomputed."""
 
 
 @dataclass
 class Sweep:
-    """The points of a sweep and how they are cut into tasks."""
+    """The points of a sweep (each an ``EnsemblePlan`` whose ``name`` is unique: it names the
+    point's result file and chunk folder) and how they are cut into tasks."""
 
-    points: list[SweepPoint]
+    points: list[EnsemblePlan]
     chunk: int | None = None
     source: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        for p in self.points:
+            if not isinstance(p, EnsemblePlan):
+                raise ValueError(f"a sweep's points are EnsemblePlans, got {type(p).__name__}")
+            if not _POINT_NAME.match(p.name):
+                raise ValueError(
+                    f"sweep point name {p.name!r}: must be a non-empty file name of letters, "
+                    f"digits and ._=+,- (not starting with '.')"
+                )
+        names = [p.name for p in self.points]
+        if len(set(names)) != len(names):
+            raise ValueError("the grid gives two points the same name; list each value once")
 
     @classmethod
     def from_dict(cls, d: dict[str, Any]) -> Sweep:
         """A sweep from its TOML table, checked value by value: every message names its key."""
-        if not isinstance(d, dict):
-            raise ValueError(f"a sweep must be a table of keys, got {type(d).__name__}")
-        unknown = set(d) - _SWEEP_KEYS
-        if unknown:
-            raise ValueError(
-                f"unknown sweep key(s) {sorted(unknown)}; allowed: {sorted(_SWEEP_KEYS)}"
-            )
+        check_keys(d, _SWEEP_KEYS, "sweep")
         if "grid" not in d:
             raise ValueError("grid is missing: add a [grid] table of ModelConfig fields to sweep")
         grid = d["grid"]
@@ -198,13 +210,10 @@ class Sweep:
                 steps = count * config.ly if per_ly else count
                 if steps > MAX_STEPS:
                     raise ValueError(f"steps_per_ly * ly must be <= {MAX_STEPS}, got {steps}")
-                plan = plan_ensemble(config, steps, samples, seed, obs)
+                plan = plan_ensemble(config, steps, samples, seed, obs, name=name)
             except ValueError as e:
                 raise ValueError(f"grid point {name}: {e}") from None
-            points.append(SweepPoint(name, plan))
-        names = [p.name for p in points]
-        if len(set(names)) != len(names):
-            raise ValueError("the grid gives two points the same name; list each value once")
+            points.append(plan)
         return cls(points, chunk, d)
 
     @classmethod
@@ -221,10 +230,10 @@ class Sweep:
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
 
-    def tasks(self, n_workers: int = 1) -> list[tuple[SweepPoint, int, int]]:
+    def tasks(self, n_workers: int = 1) -> list[tuple[EnsemblePlan, int, int]]:
         out = []
         for p in self.points:
-            s = p.plan.samples
+            s = p.samples
             c = self.chunk or max(1, -(-s // max(1, 2 * n_workers)))
             out += [(p, lo, min(s, lo + c)) for lo in range(0, s, c)]
         return out
@@ -236,11 +245,11 @@ def _fmt(v) -> str:
     return str(v)
 
 
-def _chunk_path(out: Path, point: SweepPoint, lo: int, hi: int) -> Path:
+def _chunk_path(out: Path, point: EnsemblePlan, lo: int, hi: int) -> Path:
     return out / "chunks" / point.name / f"{lo:06d}-{hi:06d}.npz"
 
 
-def _read_chunk(path: Path, point: SweepPoint, lo: int, hi: int) -> dict[str, np.ndarray] | None:
+def _read_chunk(path: Path, point: EnsemblePlan, lo: int, hi: int) -> dict[str, np.ndarray] | None:
     """A finished chunk, or None when absent; a corrupt, foreign or edited one (its plan, its
     sample range, every array's name, shape, dtype and range are checked) is reported, moved
     aside (``*.corrupt``) and recomputed: never used."""
@@ -249,17 +258,18 @@ def _read_chunk(path: Path, point: SweepPoint, lo: int, hi: int) -> dict[str, np
     try:
         arrays, meta = read_npz(path, CHUNK_FORMAT, "chunk")
         chk = _Check(f"{path}: chunk")
-        if meta.get("plan") != point.plan.to_dict():
+        if meta.get("plan") != point.to_dict():
             chk.fail("plan", "belongs to another sweep configuration")
         if meta.get("lo") != lo or meta.get("hi") != hi:
             chk.fail("lo", f"holds samples {meta.get('lo')}:{meta.get('hi')}, expected {lo}:{hi}")
-        _check_data(point.plan, arrays, lo, hi, hi, chk, "")
+        _check_data(point, arrays, lo, hi, hi, chk, "")
     except ValueError as e:
         bad = path.with_suffix(".corrupt")
         os.replace(path, bad)
-        print(
-            f"shearband sweep: {path} unusable ({e}); moved to {bad.name}, recomputing",
-            file=sys.stderr,
+        warnings.warn(
+            f"sweep chunk {path} unusable ({e}); moved to {bad.name}, recomputing",
+            ChunkWarning,
+            stacklevel=2,
         )
         return None
     return arrays
@@ -294,14 +304,14 @@ def run_sweep(
 def _check_sweep_memory(sweep: Sweep, tasks, in_process: bool) -> None:
     parts: dict[str, int] = {}
     for p in sweep.points:  # every point's observables are assembled here
-        for k, v in memory_parts(p.plan, None).items():
+        for k, v in memory_parts(p, None).items():
             parts[k] = parts.get(k, 0) + v
     if in_process and tasks:  # and the largest chunk is stepped here
-        point, lo, hi = max(tasks, key=lambda t: t[0].plan.config.n_elements * (t[2] - t[1]))
-        for k, v in memory_parts(point.plan, hi - lo).items():
+        point, lo, hi = max(tasks, key=lambda t: t[0].config.n_elements * (t[2] - t[1]))
+        for k, v in memory_parts(point, hi - lo).items():
             if not k.startswith("observable"):
                 parts[k] = parts.get(k, 0) + v
-    plan = max((p.plan for p in sweep.points), key=lambda q: sum(memory_parts(q, None).values()))
+    plan = max(sweep.points, key=lambda q: sum(memory_parts(q, None).values()))
     check_run_memory(parts, plan, max((hi - lo for _, lo, hi in tasks), default=None), "the sweep")
 
 
@@ -309,7 +319,7 @@ def _run_sweep(sweep, out, client, threads, progress, command):
     n_workers = 1 if client is None else max(1, len(client.scheduler_info().get("workers", {})))
     tasks = sweep.tasks(n_workers)
     _check_sweep_memory(sweep, tasks, client is None)
-    data = {p.name: p.plan.empty_data() for p in sweep.points}
+    data = {p.name: p.empty_data() for p in sweep.points}
     left: dict[str, int] = {p.name: 0 for p in sweep.points}
     todo = []
     reused = 0
@@ -321,13 +331,13 @@ def _run_sweep(sweep, out, client, threads, progress, command):
         else:
             _merge(data[point.name], part, lo)
             reused += 1
-    total = sum(p.plan.steps * p.plan.samples for p in sweep.points)
-    done_steps = total - sum(p.plan.steps * (hi - lo) for p, lo, hi in todo)
+    total = sum(p.steps * p.samples for p in sweep.points)
+    done_steps = total - sum(p.steps * (hi - lo) for p, lo, hi in todo)
 
-    def finish_chunk(point: SweepPoint, lo: int, hi: int, part) -> None:
+    def finish_chunk(point: EnsemblePlan, lo: int, hi: int, part) -> None:
         meta = {
             "format": CHUNK_FORMAT,
-            "plan": point.plan.to_dict(),
+            "plan": point.to_dict(),
             "lo": lo,
             "hi": hi,
             "version": __version__,
@@ -341,17 +351,17 @@ def _run_sweep(sweep, out, client, threads, progress, command):
             bar.update(done_steps)
         if client is None:
             for point, lo, hi in todo:
-                _, _, part = _run_batch_task(point.plan, lo, hi, threads)
+                _, _, part = _run_batch_task(point, lo, hi, threads)
                 finish_chunk(point, lo, hi, part)
                 if bar is not None:
-                    bar.update(point.plan.steps * (hi - lo))
+                    bar.update(point.steps * (hi - lo))
         else:
             from dask.distributed import as_completed
 
             futures = {}
             for point, lo, hi in todo:
                 f = client.submit(
-                    _run_batch_task, point.plan, lo, hi, threads or 1, pure=False, retries=3
+                    _run_batch_task, point, lo, hi, threads or 1, pure=False, retries=3
                 )
                 futures[f] = point
             for f in as_completed(list(futures)):
@@ -360,85 +370,10 @@ def _run_sweep(sweep, out, client, threads, progress, command):
                 finish_chunk(point, lo, hi, part)
                 f.release()
                 if bar is not None:
-                    bar.update(point.plan.steps * (hi - lo))
+                    bar.update(point.steps * (hi - lo))
     for point in sweep.points:
         assert left[point.name] == 0
-        result = _result(point.plan, data[point.name], command, threads or 1)
+        result = _result(point, data[point.name], command, threads or 1)
         result.meta["sweep_point"] = point.name
         result.save(out / f"{point.name}.npz")
     return {"computed": len(todo), "reused": reused, "points": len(sweep.points)}
-
-
-#: Dask addresses a sweep may connect to: a scheme, a host and a port.
-_ADDRESS = re.compile(r"^(tcp|tls|ws|wss|ucx)://(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9._-]+):(\d{1,5})$")
-
-
-def check_scheduler_address(address: str) -> str:
-    """``address`` if it is a Dask scheduler address ``SCHEME://HOST:PORT``, else a ValueError."""
-    m = _ADDRESS.match(address) if isinstance(address, str) else None
-    if m is None or not 1 <= int(m.group(3)) <= 65535:
-        raise ValueError(
-            f"--scheduler must be a Dask scheduler address like tcp://HOST:8786 (scheme tcp, "
-            f"tls, ws, wss or ucx, a host and a port in [1, 65535]), got {address!r}"
-        )
-    return address
-
-
-@contextlib.contextmanager
-def open_client(
-    cluster: str | None = None,
-    scheduler: str | None = None,
-    workers: int = 2,
-    dashboard: bool = False,
-    timeout: float = 30.0,
-    security=None,
-):
-    """A Dask client: ``cluster="local"`` starts a LocalCluster on loopback with ``workers``
-    processes; ``scheduler`` connects to a running one (``tcp://HOST:PORT``, or ``tls://`` with
-    ``security``, a ``distributed.Security``, or TLS settings in Dask's configuration), giving
-    up with a ValueError after ``timeout`` seconds; neither yields None (in-process).
-
-    A Dask scheduler runs whatever task reaches it: see docs/cluster.md for the trust boundary.
-    """
-    workers = _check_count(workers, "workers", 1, MAX_WORKERS)
-    if (
-        isinstance(timeout, bool)
-        or not isinstance(timeout, int | float)
-        or not 0 < timeout < math.inf
-    ):
-        raise ValueError(f"timeout must be a finite number of seconds > 0, got {timeout!r}")
-    if cluster is None and scheduler is None:
-        yield None
-        return
-    if scheduler is not None:
-        check_scheduler_address(scheduler)
-        from dask.distributed import Client
-
-        try:
-            client = Client(scheduler, timeout=f"{timeout}s", security=security)
-        except (OSError, TimeoutError) as e:
-            raise ValueError(
-                f"no Dask scheduler answered at {scheduler} within {timeout:g} s ({e})"
-            ) from None
-        with client:
-            if dashboard:
-                print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
-            yield client
-        return
-    if cluster != "local":
-        raise ValueError(f"cluster must be 'local' (or pass a scheduler address), got {cluster!r}")
-    from dask.distributed import Client, LocalCluster
-
-    with (
-        LocalCluster(
-            n_workers=workers,
-            threads_per_worker=1,
-            host="127.0.0.1",
-            dashboard_address="127.0.0.1:0" if dashboard else None,
-            processes=True,
-        ) as lc,
-        Client(lc) as client,
-    ):
-        if dashboard:
-            print(f"dashboard: {client.dashboard_link}", file=sys.stderr)
-        yield client

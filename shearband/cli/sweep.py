@@ -7,29 +7,25 @@ import shlex
 import time
 
 from core.config import MAX_STEPS, count_arg
-from core.ensemble import MAX_WORKERS, Sweep, open_client, output_lock, run_sweep
-from core.ensemble.sweep import check_scheduler_address
+from core.ensemble import (
+    Sweep,
+    check_scheduler_address,
+    open_client,
+    output_lock,
+    run_sweep,
+)
+from shearband.cli import add_dask_options
 
 
 def add_parser(sub) -> None:
     p = sub.add_parser("sweep", help="run a grid of ensembles (in-process or on Dask)")
     p.add_argument("config", help="the sweep's TOML file (see docs/cluster.md)")
     p.add_argument("--out", default="runs/sweep", help="output directory")
-    g = p.add_mutually_exclusive_group()
-    g.add_argument(
-        "--cluster", choices=["local"], default=None, help="start a Dask LocalCluster on loopback"
-    )
-    g.add_argument(
-        "--scheduler",
-        default=None,
-        metavar="tcp://HOST:PORT",
-        help="use a running Dask scheduler (trusted: see docs/cluster.md)",
-    )
-    p.add_argument(
-        "--workers",
-        type=count_arg(1, MAX_WORKERS),
-        default=2,
-        help="LocalCluster worker processes",
+    add_dask_options(
+        p,
+        "start a Dask LocalCluster on loopback",
+        "use a running Dask scheduler (trusted: see docs/cluster.md)",
+        "LocalCluster worker processes",
     )
     p.add_argument("--threads", type=count_arg(1, MAX_STEPS), default=None, help="cores per task")
     p.add_argument(
