@@ -248,10 +248,7 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
 
     def _info(self) -> dict[str, Any]:
         """Entry 0 of each stats array: a Python int or float (the band: an int64 array)."""
-        info: dict[str, Any] = {}
-        for k, v in self._stats.items():
-            info[k] = v[0] if v.ndim > 1 else int(v[0]) if v.dtype.kind == "i" else float(v[0])
-        return info
+        return {k: v[0] if v.ndim > 1 else v.item(0) for k, v in self._stats.items()}
 
     def render(self) -> np.ndarray | None:
         if not _can_render(self):

@@ -988,6 +988,7 @@ def _outcome(kind, data: bytes, files, where: Path):
 KINDS = st.sampled_from(["checkpoint", "result", "chunk"])
 
 
+@pytest.mark.filterwarnings("ignore::core.ensemble.ChunkWarning")  # chunks: recomputed
 @PROP
 @given(kind=KINDS, cut=st.floats(0.0, 0.9999))
 def test_a_truncated_file_is_always_refused(files, tmp_path, kind, cut):
@@ -995,12 +996,14 @@ def test_a_truncated_file_is_always_refused(files, tmp_path, kind, cut):
     assert _outcome(kind, data[: int(cut * len(data))], files, tmp_path) == "refused"
 
 
+@pytest.mark.filterwarnings("ignore::core.ensemble.ChunkWarning")  # chunks: recomputed
 @PROP
 @given(kind=KINDS, data=st.binary(max_size=2000))
 def test_random_bytes_are_always_refused(files, tmp_path, kind, data):
     assert _outcome(kind, data, files, tmp_path) == "refused"
 
 
+@pytest.mark.filterwarnings("ignore::core.ensemble.ChunkWarning")  # chunks: recomputed
 @PROP
 @given(kind=KINDS, where=st.floats(0.0, 0.9999), value=st.integers(0, 255))
 def test_a_damaged_byte_is_refused_or_harmless(files, tmp_path, kind, where, value, capsys):
@@ -1013,6 +1016,7 @@ BAD_FLOATS = st.sampled_from([np.nan, np.inf, -np.inf, -7.0, 2.0**40])
 BAD_INTS = st.sampled_from([-7, -1, 2**40])
 
 
+@pytest.mark.filterwarnings("ignore::core.ensemble.ChunkWarning")  # chunks: recomputed
 @PROP
 @given(kind=KINDS, pick=st.floats(0.0, 0.9999), at=st.floats(0.0, 0.9999), data=st.data())
 def test_an_impossible_value_written_by_a_foreign_writer_is_refused_or_harmless(
