@@ -1,4 +1,4 @@
-"""``shearband reproduce``: targets, presets, saved results, redraws, and the ell fit."""
+"""``shearband reproduce``: targets, presets, saved results, redraws, and the ell tests."""
 
 from __future__ import annotations
 
@@ -14,6 +14,7 @@ import pytest
 import core
 from shearband import reproduce as R
 from shearband.cli import main
+from shearband.reproduce import fig_localisation
 from shearband.reproduce.presets import check_preset, load_preset
 from shearband.reproduce.runs import cache_record, run_seed
 
@@ -42,6 +43,8 @@ def test_presets_build_valid_plans_and_quick_stays_quick():
         ctx = R.Context(preset, Path("."))
         plans = R.plan(list(R.TARGETS), ctx)
         assert len({p.name for p in plans}) == len(plans)
+        # every case has its own seed: comparisons between cases (z-tests) are independent
+        assert len({p.seed for p in plans}) == len(plans)
         for p in plans:
             assert isinstance(p, core.ensemble.EnsemblePlan) and p.steps >= 0 and p.samples >= 1
             assert p.seed == run_seed(p.name, 0) == zlib.crc32(p.name.encode())
@@ -53,6 +56,8 @@ def test_presets_build_valid_plans_and_quick_stays_quick():
     pp = R.PARAMS["paper"]
     assert pp["maps"]["L"] == 256 and pp["sizes"]["L"] == (32, 64, 128, 256, 512)
     assert pp["pdt"]["cases"][0][:2] == (64, 10_000) and pp["rough"]["L"] == (64, 128, 256, 512)
+    # Fig. 14's pairs are compared at equal t: the largest size reaches t/L >= 1e3
+    assert pp["rough"]["steps"] >= 1000 * max(pp["rough"]["L"])
 
 
 def _preset_text(name):
@@ -173,35 +178,44 @@ def test_the_library_logs_instead_of_printing(tmp_path, capsys, caplog):
         R.reproduce(["fig7"], "tiny", tmp_path, seed=1, run=False, log=lambda s: None)
 
 
-def _synthetic_wide(ell: float, theta: float, lys=(5, 10, 20, 40, 80, 160), smax=1e4):
-    """Curves that obey the crude localisation model exactly (t/L_y scaling below ell)."""
+def _synthetic_wide(ell: int | None, theta: float = 10.0, lys=(5, 10, 20, 40, 80, 160), smax=1e3):
+    """Ensembles of 4 noisy samples whose mean obeys the crude localisation model with a
+    length ``ell`` (``None``: the scale-free family ``G(t / L_y)``, no length)."""
 
     def G(s):
         return 0.5 / np.sqrt(1.0 + s)
 
+    rng = np.random.default_rng(0)
     out = []
     c = G(theta)
     for ly in lys:
         t = np.asarray(R.time_grid(int(smax * ly), 10), float)
         g = G(t / ly)
-        if ly > ell:
+        if ell is not None and ly > ell:
             late = c * (1 - ell / ly) + ell / ly * G(np.maximum(t - theta * (ly - ell), 1) / ell)
             g = np.where(t < theta * ly, g, late)
+        g = g * (1 + 0.01 * rng.standard_normal((4, t.size)))
         cfg = core.ModelConfig(lattice="site", lx=5, ly=ly)
-        data = {"avrho": (1.0 - g)[None, :]}
-        out.append(core.EnsembleResult(cfg, int(t[-1]), 1, 0, t.astype(np.int64), data, {}))
+        data = {"avrho": 1.0 - g}
+        out.append(core.EnsembleResult(cfg, int(t[-1]), 4, 0, t.astype(np.int64), data, {}))
     return out
 
 
-@pytest.mark.parametrize(("ell", "theta"), [(20.0, 30.0), (40.0, 10.0)])
-def test_wide_fit_recovers_the_localisation_length_of_synthetic_data(ell, theta):
-    fit = R.WideFit(_synthetic_wide(ell=ell, theta=theta)).fit()
-    assert fit["ell"] == pytest.approx(ell, rel=0.15)
-    assert fit["theta"] == pytest.approx(theta, rel=0.3)
-    assert fit["rms_log_error"] < 0.05 and not fit["at_upper_edge"]
-    # nested model: any ell above the true one fits too; the estimate is the smallest that does
-    assert fit["ell_best"] >= fit["ell"]
-    assert math.isfinite(fit["rho0"]) and 0 < fit["rho0"] < 1
+@pytest.mark.parametrize("ell", [20, 40, None])
+def test_the_ell_tests_find_a_planted_length_and_no_other(ell):
+    tests = fig_localisation.tests_of(_synthetic_wide(ell), n_boot=6)
+    assert tests["crude_fit"]["ell"] == ell
+    assert tests["with_control"]["claim_length"] is (ell is not None)
+    slopes = [v["late_slope"] for k, v in tests["frozen_excess"].items()]
+    if ell is None:  # no arrest: G ~ s^-1/2, and so is the excess
+        assert all(s == pytest.approx(-0.5, abs=0.1) for s in slopes)
+    else:  # flat once both widths exceed ell
+        above = [
+            v["late_slope"]
+            for k, v in tests["frozen_excess"].items()
+            if int(k.split("/")[0]) >= ell
+        ]
+        assert above and all(abs(s) < 0.03 for s in above)
 
 
 def test_numerical_helpers():

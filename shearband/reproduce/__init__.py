@@ -15,6 +15,9 @@ Where things are:
   nothing), loaded and checked by ``presets.load_preset``;
 - ``runs`` -- ``Context``, the plans and seeds of runs, the result cache, ``run_as_sweep``;
 - ``estimators`` -- the numerical helpers shared by the figures;
+- ``localisation`` -- the tests of the localisation length (the crude model judged on
+  held-out widths, the scale-free control, the frozen excess, the all-column visited area),
+  pure numpy;
 - ``fig_density`` (Figs. 3-5, 15), ``fig_hamming`` (6, 12, 13), ``fig_activity`` (7, 8),
   ``fig_aspect`` (9, 10), ``fig_localisation`` (11 and ``ell``), ``fig_roughness`` (14),
   ``fig_lattices`` (site vs tilted vs hierarchical): each holds the run builders
@@ -30,7 +33,6 @@ from __future__ import annotations
 
 from . import targets
 from .estimators import interp_loglog, loglog_slope, spread
-from .fig_localisation import WideFit
 from .presets import PARAMS, PRESETS, load_preset
 from .report import reproduce
 from .runs import MAX_SEED, Context, cost, run_as_sweep, time_grid
@@ -43,7 +45,6 @@ __all__ = [
     "TARGETS",
     "Context",
     "Target",
-    "WideFit",
     "cost",
     "interp_loglog",
     "load_preset",

@@ -1,6 +1,6 @@
 """The estimators of the figures: log-log interpolation and slopes, log-binned ensemble means,
-window means of the band density and of the Hamming distance, the width of the active strip,
-and ``rounded`` for the numbers written to ``metrics.json`` (numpy only)."""
+window means of the band density and of the Hamming distance, and ``rounded`` for the numbers
+written to ``metrics.json`` (numpy only)."""
 
 from __future__ import annotations
 
@@ -170,28 +170,6 @@ def band_density_windows(res: EnsembleResult, per_decade: int = 5, scale: float 
 def rounded_at(x, y, xq):
     """``interp_loglog(x, y, xq)``, each value ``rounded``."""
     return [rounded(v) for v in interp_loglog(x, y, xq)]
-
-
-def activity_width(res: EnsembleResult, frac: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
-    """How many rows of column ``x0`` the band passed through during ``[frac t, t]``.
-
-    Averaged over samples, at every recorded ``t``: about ``L_y`` while the band sweeps the
-    whole sample, the width of the strip it is confined to once it is localised (the direct
-    counterpart of the crude model's ``ell``). Returns the window ends ``t`` and the widths.
-    """
-    act = res.raw("activity")  # samples x times x Ly, cumulative
-    t = res.times
-    ts, ws = [], []
-    for i, ti in enumerate(t):
-        if ti < 4:
-            continue
-        j = int(np.searchsorted(t, frac * ti))
-        if j >= i:
-            continue
-        n = act[:, i] - act[:, j]
-        ts.append(ti)
-        ws.append(float(np.mean((n > 0).sum(axis=1))))
-    return np.array(ts, float), np.array(ws)
 
 
 def increasing(v) -> bool | None:

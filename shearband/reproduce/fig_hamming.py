@@ -1,6 +1,10 @@
 """The Hamming distance ``d`` between consecutive bands: its mean against ``t / L`` (Fig. 6),
 its distribution ``P(d)`` in windows of time (Fig. 12) and the scaling of ``P(d, t)``
-(Fig. 13). Fig. 6 uses the runs of Fig. 4 (``fig_density.runs_sizes``)."""
+(Fig. 13). Fig. 6 uses the runs of Fig. 4 (``fig_density.runs_sizes``).
+
+In ``P(d, t) ~ L_x L_y / (t d^3)`` the time ``t`` counts steps (the factor ``L_y`` is exactly
+the conversion from the ``t / L`` of Fig. 6); the caption's times (64 at 1e4, 128 at 1e3, 256
+at 500) are read in units of ``L``, and also as steps for comparison."""
 
 from __future__ import annotations
 
@@ -39,13 +43,13 @@ def runs_disthist(ctx: Context) -> list[EnsemblePlan]:
     return [_hist_plan(ctx, f"disthist_L{L}_t{steps}_s{s}", L, steps, s, win, 10)]
 
 
-def _pdt_window(t: int) -> tuple[int, int]:
+def pdt_window(t: int) -> tuple[int, int]:
     """The window of steps standing for "time t" in P(d, t): ``[t / sqrt 2, t * sqrt 2)``."""
     return max(1, int(round(t / math.sqrt(2)))), int(round(t * math.sqrt(2)))
 
 
 def _pdt_plan(ctx: Context, L: int, t: int, s: int, tag: str) -> EnsemblePlan:
-    lo, hi = _pdt_window(t)
+    lo, hi = pdt_window(t)
     return _hist_plan(ctx, f"pdt{tag}_L{L}_t{t}_s{s}", L, hi - 1, s, (lo, hi), 5)
 
 
@@ -138,16 +142,22 @@ def draw_disthist(ctx: Context, res: list[EnsembleResult]):
     return [p], {"L": L, "windows": rows_m}
 
 
-def _half_system_enhancement(P: np.ndarray, L: int) -> float:
-    """``P(d)`` summed over ``0.4 L <= d <= 0.6 L`` over the same sum of ``A d^-3``, with ``A``
-    fitted (slope fixed at -3) on ``2 <= d <= L/4``: 1 means no enhancement."""
+def pdt_amplitude(P: np.ndarray, L: int) -> float:
+    """``A`` of ``P(d) = A d^-3`` fitted with the slope fixed at -3 on ``2 <= d <= L/4`` (the
+    geometric mean of ``P(d) d^3``); NaN without such a ``d`` with ``P(d) > 0``."""
     d = np.arange(P.size, dtype=float)
     fit = (d >= 2) & (d <= L / 4) & (P > 0)
     if not fit.any():
         return float("nan")
-    A = float(np.exp(np.mean(np.log(P[fit]) + 3 * np.log(d[fit]))))
+    return float(np.exp(np.mean(np.log(P[fit]) + 3 * np.log(d[fit]))))
+
+
+def _half_system_enhancement(P: np.ndarray, L: int) -> float:
+    """``P(d)`` summed over ``0.4 L <= d <= 0.6 L`` over the same sum of ``A d^-3``
+    (``pdt_amplitude``): 1 means no enhancement."""
+    d = np.arange(P.size, dtype=float)
     band = (d >= 0.4 * L) & (d <= 0.6 * L)
-    return float(P[band].sum() / (A * (d[band] ** -3.0).sum()))
+    return float(P[band].sum() / (pdt_amplitude(P, L) * (d[band] ** -3.0).sum()))
 
 
 def _pdt_panel(ax, res, taus, title):
@@ -175,6 +185,9 @@ def _pdt_panel(ax, res, taus, title):
             "events_d_ge_1": int(r.raw("hamming_hist")[:, 0, 1:].sum()),
             "half_system_enhancement_over_d^-3": rounded(_half_system_enhancement(P, L)),
             "scaled_P_at_d2": rounded(float(scaled[2])) if scaled.size > 2 else None,
+            # P(d, t) = A d^-3: with t in steps the formula says A t / (L_x L_y) = const
+            "A_of_d^-3": rounded(pdt_amplitude(P, L)),
+            "A_t_over_LxLy": rounded(pdt_amplitude(P, L) * t / (r.config.lx * r.config.ly)),
         }
     x = np.array([1.0, max(a.max() for a in allx)])
     ref = [v["scaled_P_at_d2"] for v in cases.values() if v["scaled_P_at_d2"]]
@@ -190,7 +203,8 @@ def draw_pdt(ctx: Context, res: list[EnsembleResult]):
     n = len(q["cases"])
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(10.4, 4.2))
     tau = [c[1] for c in q["cases_tau"]]
-    c_tau = _pdt_panel(a1, res[n:], tau, "Fig. 13: P(d, t), the caption's t in units of L")
-    c_lit = _pdt_panel(a2, res[:n], [None] * n, "the caption's t read as steps")
+    title = "Fig. 13: P(d, t) t / (L_x L_y), t in steps; the caption's times in units of L"
+    c_tau = _pdt_panel(a1, res[n:], tau, title)
+    c_lit = _pdt_panel(a2, res[:n], [None] * n, "the same, the caption's times read as steps")
     p = save_png(fig, ctx, "fig13_pdt")
     return [p], {"window": "[t/sqrt2, t*sqrt2)", "t_in_units_of_L": c_tau, "t_in_steps": c_lit}

@@ -1,149 +1,79 @@
-"""The localisation length ``ell``: the paper's crude localisation model (``WideFit``) fitted
-to the wide samples of Fig. 10 (Fig. 11, ``draw_widescale``) and to a range of ``L_x`` (the
-``ell`` target, ``draw_ell``: the text of Sec. IV.D), with the direct measure, the width of
-the active strip (``estimators.activity_width``). Everything about ``ell`` lives here."""
+"""The localisation length ``ell`` of Sec. IV.D: Fig. 11 (``draw_widescale``: the crude
+model on Fig. 10's wide samples, ``L_x = 5``) and the ``ell`` target (``draw_ell``: several
+``L_x``), both judged by the tests of ``localisation``: the crude model fitted on one width
+and judged on the widths ``2 ell`` and ``4 ell``, the scale-free control, a length planted at
+the data's own SEMs, the frozen excess and the all-column visited area (from snapshots)."""
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
 
+from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
 from shear_env.plotting import pyplot
 
+from . import localisation as loc
 from .drawing import finish_loglog, palette, save_png
-from .estimators import activity_width, interp_loglog, loglog_slope, rounded
 from .fig_aspect import runs_wide
-from .runs import Context, rect_plan
+from .runs import Context, make_plan
+
+#: bootstrap replicates of the figures' tests (the benchmark uses more)
+N_BOOT = 20
+#: the crude model's acceptance level (``localisation.crude_fit``'s default)
+CHI2_OK = 2.0
 
 
-class WideFit:
-    """The paper's crude localisation model fitted to wide samples of one ``L_x``.
+def widths_of(results: list[EnsembleResult]) -> list[loc.Width]:
+    """One ``localisation.Width`` per result: the per-sample ``1 - <rho>`` at ``t >= 1``."""
+    out = []
+    for r in sorted(results, key=lambda r: r.config.ly):
+        t = r.times.astype(float)
+        m = t >= 1
+        out.append(loc.width_from_samples(r.config.ly, t[m], 1.0 - r.raw("avrho")[:, m]))
+    return out
 
-    After the homogeneous stage (up to ``t = theta L_y``, where every width follows the
-    common early curve), the activity is confined to a strip ``L_x x ell`` whose density
-    evolves like that of a sample of width ``ell``; the rest stays at ``rho_0``:
 
-        1 - <rho>(t) = [(1 - rho_0)(L_y - ell) + ell f_ell(t - theta (L_y - ell))] / L_y
+def snapshots_of(results: list[EnsembleResult]) -> dict[int, tuple[np.ndarray, list[int]]]:
+    """``{L_y: (snapshots, snapshot_times)}`` of the results that recorded snapshots."""
+    return {
+        r.config.ly: (r.raw("snapshots"), [int(v) for v in r.meta["snapshot_times"]])
+        for r in results
+        if "snapshots" in r.data
+    }
 
-    with ``f_ell`` = ``1 - <rho>`` of the simulated ``L_x x ell`` sample (log-interpolated
-    between the simulated widths) and ``1 - rho_0 = f_ell(theta ell)`` (continuity). Free:
-    ``ell`` and ``theta`` (equivalently ``rho_0``), fitted by least squares on
-    ``log(1 - <rho>)`` over ``t / L_y >= s_min`` for every simulated ``L_y > 1.25 ell``.
-    """
 
-    def __init__(self, results: list[EnsembleResult], s_min: float = 3.0) -> None:
-        rs = sorted(results, key=lambda r: r.config.ly)
-        self.lx = rs[0].config.lx
-        self.lys = np.array([r.config.ly for r in rs], float)
-        self.curves = [(r.times.astype(float), 1.0 - r.mean("avrho")) for r in rs]
-        self.s_min = s_min
-
-    def f(self, ell: float, t) -> np.ndarray:
-        """``1 - <rho>`` of an ``L_x x ell`` sample at times ``t`` (log-interpolated in ell)."""
-        t = np.atleast_1d(np.asarray(t, float))
-        lys = self.lys
-        if ell < lys[0] or ell > lys[-1]:
-            return np.full(t.shape, np.nan)
-        k = int(np.searchsorted(lys, ell))
-        if lys[k] == ell:
-            return interp_loglog(*self.curves[k], t)
-        lo, hi = k - 1, k
-        a, b = interp_loglog(*self.curves[lo], t), interp_loglog(*self.curves[hi], t)
-        w = (math.log(ell) - math.log(lys[lo])) / (math.log(lys[hi]) - math.log(lys[lo]))
-        with np.errstate(invalid="ignore", divide="ignore"):
-            return np.exp((1 - w) * np.log(a) + w * np.log(b))
-
-    def predict(self, ly: float, ell: float, theta: float, t) -> np.ndarray:
-        t = np.asarray(t, float)
-        c = float(self.f(ell, [theta * ell])[0])
-        late = c * (1 - ell / ly) + ell / ly * self.f(ell, np.maximum(t - theta * (ly - ell), 1))
-        early = self.f(ell, t * ell / ly)
-        return np.where(t < theta * ly, early, late)
-
-    def loss(self, ell: float, theta: float) -> tuple[float, int]:
-        errs = []
-        for ly, (t, g) in zip(self.lys, self.curves, strict=True):
-            if ly < 1.25 * ell:
-                continue
-            m = (t >= self.s_min * ly) & (g > 0)
-            p = self.predict(ly, ell, theta, t[m])
-            ok = np.isfinite(p) & (p > 0)
-            if ok.sum() < 5:
-                continue
-            errs.append(float(np.mean((np.log(p[ok]) - np.log(g[m][ok])) ** 2)))
-        if len(errs) < 2:
-            return float("inf"), len(errs)
-        return float(np.mean(errs)), len(errs)
-
-    def fit(self, n_ell: int = 33, n_theta: int = 48, tol: float = 1.5) -> dict[str, Any]:
-        """Grid search over ``ell`` (log grid over the simulated widths) and ``theta``.
-
-        The model is nested: a strip wider than the true ``ell`` localises into ``ell``
-        itself, so every ``ell`` above the true one fits as well. The estimate is therefore
-        the *smallest* ``ell`` whose rms error is within ``tol`` times the best one; when the
-        error keeps falling up to the largest testable ``ell`` (``at_upper_edge``) the data
-        show no finite localisation length in the simulated range and ``ell`` is a lower bound.
-        """
-        ells = np.exp(np.linspace(math.log(self.lys[0]), math.log(self.lys[-1]), n_ell))
-        thetas = np.exp(np.linspace(math.log(0.3), math.log(3000.0), n_theta))
-        rows = []  # (ell, rms, theta, widths fitted)
-        for ell in ells:
-            b = (float("inf"), float("nan"), 0)
-            for th in thetas:
-                v, n = self.loss(ell, th)
-                if v < b[0]:
-                    b = (v, th, n)
-            if math.isfinite(b[0]):
-                rows.append((float(ell), math.sqrt(b[0]), float(b[1]), b[2]))
-        if not rows:
-            nan = float("nan")
-            return {
-                "ell": nan,
-                "theta": nan,
-                "rho0": nan,
-                "rms_log_error": nan,
-                "ell_best": nan,
-                "rms_best": nan,
-                "curves_fitted": 0,
-                "at_upper_edge": False,
-                "ell_range": None,
-                "profile": [],
-            }
-        k_best = int(np.argmin([r[1] for r in rows]))
-        rms_best = rows[k_best][1]
-        k = next(i for i, r in enumerate(rows) if r[1] <= tol * rms_best)
-        ell, rms, th, n = rows[k]
-        c = float(self.f(ell, [th * ell])[0])
-        return {
-            "ell": ell,
-            "theta": th,
-            "rho0": 1.0 - c,
-            "rms_log_error": rms,
-            "curves_fitted": n,
-            "ell_best": rows[k_best][0],
-            "rms_best": rms_best,
-            "at_upper_edge": k_best == len(rows) - 1,
-            "ell_range": [rows[0][0], rows[-1][0]],
-            "profile": [(r[0], r[1]) for r in rows],
-        }
-
-    def rescaled(self, ly: float, ell: float, theta: float, t, g):
-        """The density of the active strip, ``[L_y (1-<rho>) - (1-rho_0)(L_y-ell)] / ell``."""
-        c = float(self.f(ell, [theta * ell])[0])
-        return (ly * np.asarray(g) - c * (ly - ell)) / ell
+def tests_of(results: list[EnsembleResult], n_boot: int = N_BOOT) -> dict[str, Any]:
+    """``localisation.ell_tests`` on the results of one ``L_x`` (seeded by ``L_x``)."""
+    return loc.ell_tests(
+        widths_of(results), snapshots_of(results), n_boot=n_boot, seed=results[0].config.lx
+    )
 
 
 def runs_ell(ctx: Context) -> list[EnsemblePlan]:
-    """Samples ``L_x x fac L_x`` for each ``L_x`` and factor (the ``ell`` study)."""
+    """Samples ``L_x x fac L_x`` to ``t = tmax_Ly L_y`` for each ``L_x`` and factor, with the
+    whole field of every sample at ``t = a L_y`` (``a`` in ``localisation.AREA_AGES``) and at
+    the end, for the visited area."""
     q = ctx.p["ell"]
     out = []
     for lx in q["Lx"]:
         for f in q["fac"]:
             ly = max(2, int(round(f * lx)))
-            out.append(rect_plan(ctx, "ell", lx, ly, q["tmax_Ly"], q["samples"]))
+            steps = int(round(q["tmax_Ly"] * ly))
+            snaps = tuple(a * ly for a in loc.AREA_AGES if a * ly < steps) + (steps,)
+            out.append(
+                make_plan(
+                    ctx,
+                    f"ell_{ly}x{lx}_t{steps}_s{q['samples']}",
+                    ModelConfig(lattice="site", lx=lx, ly=ly),
+                    steps,
+                    q["samples"],
+                    ("avrho", "snapshots"),
+                    snapshot_times=snaps,
+                    snapshot_samples=q["samples"],
+                )
+            )
     return out
 
 
@@ -152,81 +82,93 @@ def runs_ell_all(ctx: Context) -> list[EnsemblePlan]:
     return runs_wide(ctx) + runs_ell(ctx)
 
 
-def _fit_wide(res: list[EnsembleResult]) -> tuple[WideFit, dict[str, Any]]:
-    """The crude model fitted to ``res`` (one ``L_x``): the fit object and ``WideFit.fit()``."""
-    wf = WideFit(res)
-    return wf, wf.fit()
+def _metrics(tests: dict[str, Any]) -> dict[str, Any]:
+    """``tests`` without the curves (they are in the figure)."""
+    out = dict(tests)
+    out["frozen_excess"] = {
+        k: {kk: vv for kk, vv in v.items() if kk != "curve"}
+        for k, v in tests["frozen_excess"].items()
+    }
+    return out
+
+
+def _excess_panel(ax, tests: dict[str, Any], title: str) -> None:
+    ex = tests["frozen_excess"]
+    for (pair, v), col in zip(ex.items(), palette(len(ex)), strict=True):
+        c = v["curve"]
+        t, e, se = (np.array(c[k], dtype=float) for k in ("t", "E", "sem"))
+        ok = np.isfinite(e) & (e > 0) & (t >= 10)
+        slope = v["late_slope"]
+        lab = pair if slope is None else f"{pair}: late slope {slope:.2f}"
+        ax.errorbar(t[ok], e[ok], yerr=se[ok], fmt="o-", ms=2.5, lw=1, capsize=1,
+                    color=col, label=lab)  # fmt: skip
+    finish_loglog(
+        ax, "t (steps)", r"$[L_2 g_2 - L_1 g_1]/(L_2 - L_1)$, equal t", title, 8, fontsize=6
+    )
+
+
+def _chi2_panel(ax, tests: dict[str, Any], label: str, col, chi2_ok: float) -> None:
+    cands = tests["crude_fit"]["candidates"]
+    ell = [c["ell"] for c in cands]
+    ax.plot(ell, [c["chi2"] for c in cands], "o-", color=col, ms=4, label=label)
+    ax.plot(ell, [c["chi2_no_onset"] for c in cands], "x:", color=col, ms=4, lw=1)
+    ax.axhline(chi2_ok, color="k", ls="--", lw=1)
+
+
+def _candidate_ticks(ax, lys) -> None:
+    """Label the log x-axis at the candidate widths only (after ``finish_loglog``)."""
+    ax.set_xticks(lys, [str(int(v)) for v in lys])
+    ax.minorticks_off()
+
+
+def _rescaled_panel(ax, ws: list[loc.Width], fit: dict[str, Any]) -> None:
+    """Fig. 11's rescaling with the found length, or else the best-fitting candidate."""
+    cands = fit["candidates"]
+    best = min(cands, key=lambda c: c["chi2"])
+    cand = next((c for c in cands if c["ell"] == fit["ell"]), best)
+    ell, th = int(cand["ell"]), cand["theta"]
+    c0 = None if cand["rho0"] is None else 1.0 - cand["rho0"]
+    src = next(w for w in ws if w.ly == ell)
+    for w, col in zip(ws, palette(len(ws)), strict=True):
+        if w.ly < 2 * ell or c0 is None:
+            continue
+        F = (w.ly * w.g - c0 * (w.ly - ell)) / ell
+        ok = (w.t >= th * w.ly) & (F > 0)
+        ax.plot(w.t[ok] / w.ly, F[ok], "o-", ms=3, lw=1, color=col, label=f"Ly = {w.ly}")
+    ax.plot(src.t / ell, src.g, "k--", lw=1, label=rf"$f_\ell$ (width {ell})")
+    verdict = "a length" if fit["length_found"] else "no length identified"
+    title = (
+        rf"Fig. 11 rescaled: $\ell$ = {ell}, $\theta$ = {th:.3g}, "
+        rf"$\chi^2$ = {cand['chi2']:.3g} ({verdict})"
+    )
+    ylabel = r"$[L_y(1-\langle\rho\rangle) - (1-\rho_0)(L_y-\ell)]/\ell$"
+    finish_loglog(ax, r"$t / L_y$", ylabel, title, 8, fontsize=7)
 
 
 def draw_widescale(ctx: Context, res: list[EnsembleResult]):
     plt = pyplot()
     res = sorted(res, key=lambda r: r.config.ly)
-    wf, fit = _fit_wide(res)
-    ell, th, rho0 = fit["ell"], fit["theta"], fit["rho0"]
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
-    a1, a2, a3 = axes
-    cols = palette(len(res))
-    slopes = {}
-    if math.isfinite(ell):
-        for r, col in zip(res, cols, strict=True):
-            ly = r.config.ly
-            if ly < 1.25 * ell:
-                continue
-            t = r.times.astype(float)
-            g = 1.0 - r.mean("avrho")
-            F = wf.rescaled(ly, ell, th, t, g)
-            ok = (t >= th * ly) & (F > 0)
-            a1.plot(t[ok] / ly, F[ok], "o-", ms=3, lw=1, color=col, label=f"Ly = {ly}")
-            slopes[str(ly)] = rounded(loglog_slope(t[ok] / ly, F[ok], th, 1e9)[0])
-        tt = np.logspace(0, 8, 200)
-        a1.plot(tt / ell, wf.f(ell, tt), "k--", lw=1, label=rf"$f_\ell$, $\ell$ = {ell:.1f}")
-    finish_loglog(
-        a1,
-        r"$t / L_y$",
-        r"$[L_y(1-\langle\rho\rangle) - (1-\rho_0)(L_y-\ell)]/\ell$",
-        rf"Fig. 11: rescaled, $\ell$ = {ell:.1f}, $\rho_0$ = {rho0:.4f}, $\theta$ = {th:.3g}",
-        fontsize=7,
-    )
-    pe, pr = zip(*fit["profile"], strict=True)
-    a2.plot(pe, pr, "o-", ms=3)
-    a2.axvline(
-        fit["ell_best"], color="r", ls=":", lw=1, label=f"least error: {fit['ell_best']:.1f}"
-    )
-    a2.axvline(
-        fit["ell"], color="g", ls="--", lw=1, label=rf"$\ell$ (smallest within 1.5x): {ell:.1f}"
-    )
-    finish_loglog(
-        a2,
-        r"$\ell$",
-        r"rms error of $\log(1-\langle\rho\rangle)$, best $\theta$",
-        f"crude-model fit, Lx = {wf.lx}",
-        fontsize=7,
-    )
-    widths = {}
-    for r, col in zip(res, cols, strict=True):
-        if "activity" not in r.data:
-            continue
-        ly = r.config.ly
-        tw, w = activity_width(r)
-        a3.plot(tw / ly, w / ly, "-", color=col, lw=1, label=f"Ly = {ly}")
-        widths[str(ly)] = rounded(float(w[-1]))
-    a3.set_xscale("log")
-    a3.set_xlabel(r"$t / L_y$")
-    a3.set_ylabel(r"rows visited during $[t/2, t]$, over $L_y$")
-    a3.set_ylim(0, 1.05)
-    a3.grid(True, which="both", alpha=0.25)
-    a3.legend(fontsize=7)
-    a3.set_title("direct: the width of the active strip (column x0)", fontsize=9)
+    lx = res[0].config.lx
+    tests = tests_of(res)
+    ws = widths_of(res)
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(14, 4.2))
+    if "error" not in tests["crude_fit"]:
+        _rescaled_panel(a1, ws, tests["crude_fit"])
+        # the score of every candidate: the data, and a length planted at the data's SEMs
+        _chi2_panel(a2, tests, "data (o: best theta, x: no onset)", "tab:blue", CHI2_OK)
+        cands = tests["crude_fit"]["candidates"]
+        ell = int(cands[min(1, len(cands) - 1)]["ell"])
+        rng = np.random.default_rng(lx)
+        planted = loc.crude_fit(loc.plant_length(ws, loc.extended_curve(ws[-1]), ell, 10.0, rng))
+        pt = {"crude_fit": {"candidates": planted["candidates"]}}
+        _chi2_panel(a2, pt, f"a length {ell} planted (theta = 10)", "tab:orange", CHI2_OK)
+        title = f"crude model judged on held-out widths, L_x = {lx} (dashed: fits)"
+        finish_loglog(a2, r"candidate $\ell$", r"$\chi^2$ on widths $2\ell, 4\ell$", title, 8,
+                      fontsize=7)  # fmt: skip
+        _candidate_ticks(a2, [c["ell"] for c in cands])
+    _excess_panel(a3, tests, "frozen excess: constant once both widths exceed ell")
     p = save_png(fig, ctx, "fig11_widescale")
-    fit = dict(fit)
-    fit["profile"] = [[rounded(e), rounded(v)] for e, v in fit["profile"]]
-    m = {
-        "Lx": wf.lx,
-        "fit": {k: (rounded(v) if isinstance(v, float) else v) for k, v in fit.items()},
-        "rescaled_slope": slopes,
-        "rows_visited_last_window": widths,
-    }
-    return [p], m
+    return [p], {"Lx": lx, **_metrics(tests)}
 
 
 def draw_ell(ctx: Context, res: list[EnsembleResult]):
@@ -234,46 +176,69 @@ def draw_ell(ctx: Context, res: list[EnsembleResult]):
     by_lx: dict[int, list[EnsembleResult]] = {}
     for r in res:
         by_lx.setdefault(r.config.lx, []).append(r)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(10, 4.2))
-    lxs = sorted(by_lx)
-    fits, widths = {}, {}
-    cols = palette(len(lxs))
-    for lx, col in zip(lxs, cols, strict=True):
+    lxs = [lx for lx in sorted(by_lx) if len(by_lx[lx]) >= 3]
+    fig, (a1, a2, a3) = plt.subplots(1, 3, figsize=(14, 4.2))
+    out = {}
+    for lx, col in zip(lxs, palette(len(lxs)), strict=True):
         rs = sorted(by_lx[lx], key=lambda r: r.config.ly)
-        if len(rs) >= 3:
-            fit = WideFit(rs).fit()
-            keys = ("ell", "theta", "rho0", "rms_log_error", "ell_best", "rms_best")
-            fits[str(lx)] = {k: rounded(fit[k]) for k in keys} | {
-                "at_upper_edge": fit["at_upper_edge"],
-                "Ly_max": rs[-1].config.ly,
-            }
-        ws = []
-        for r in rs:
-            tw, w = activity_width(r)
-            # a common age: the window ending at t/Ly = 1e3 (or the run's end)
-            s_end = min(1000.0, tw[-1] / r.config.ly)
-            ws.append((r.config.ly, float(np.interp(s_end * r.config.ly, tw, w))))
-        widths[str(lx)] = [[ly, rounded(w)] for ly, w in ws]
-        a2.plot(*zip(*ws, strict=True), "o-", color=col, label=f"Lx = {lx}")
-    ex = [int(k) for k in fits if fits[k]["ell"] is not None]
-    a1.plot(ex, [fits[str(k)]["ell"] for k in ex], "o-", label=r"crude-model fit $\ell$")
-    edge = [k for k in ex if fits[str(k)]["at_upper_edge"]]
-    if edge:
-        a1.plot(
-            edge,
-            [fits[str(k)]["ell"] for k in edge],
-            "rx",
-            ms=9,
-            label="error still falling at the largest ell: a lower bound",
-        )
-    a1.axhline(30, color="k", ls="--", lw=1, label=r"paper: $\ell \simeq 30$ for $L_x \geq 30$")
-    title = "localisation length from the crude model"
-    finish_loglog(a1, r"$L_x$", r"$\ell$", title, fontsize=7)
-    lim = max(r.config.ly for r in res)
-    a2.plot([1, lim], [1, lim], "k:", lw=1, label=r"$w = L_y$ (homogeneous)")
-    a2.axhline(30, color="k", ls="--", lw=1)
-    ylabel = r"rows visited during $[t/2, t]$, $t = 10^3 L_y$"
-    title = "direct: does the active strip saturate as Ly grows?"
-    finish_loglog(a2, r"$L_y$", ylabel, title, fontsize=7)
+        tests = tests_of(rs)
+        out[str(lx)] = _metrics(tests)
+        # (a) the late slope of the frozen excess of each pair
+        ex = tests["frozen_excess"]
+        l1 = [int(k.split("/")[0]) for k in ex]
+        sl = [np.nan if v["late_slope"] is None else v["late_slope"] for v in ex.values()]
+        er = [np.nan if v["late_slope_err"] is None else v["late_slope_err"] for v in ex.values()]
+        a1.errorbar(l1, sl, yerr=er, fmt="o-", ms=4, capsize=2, color=col, label=f"Lx = {lx}")
+        # (b) the visited area of all columns between theta L_y and the latest common age
+        area = tests.get("visited_area", {})
+        keys = [k for k in area if k.startswith("theta10_to_")]
+        if keys:
+            k = max(keys, key=lambda s: int(s.rsplit("s", 1)[1]))
+            v = area[k]
+            beta = "" if v.get("beta") is None else rf", $\beta$ = {v['beta']:.2f}"
+            lab = f"Lx = {lx}, t/Ly = 10 to {k.rsplit('s', 1)[1]}{beta}"
+            a2.errorbar(v["Ly"], v["fraction"], yerr=v["fraction_sem"], fmt="o-", ms=4,
+                        capsize=2, color=col, label=lab)  # fmt: skip
+        # (c) the crude model's score per candidate
+        if "error" not in tests["crude_fit"]:
+            _chi2_panel(a3, tests, f"Lx = {lx}", col, CHI2_OK)
+    a1.axhline(0, color="k", ls="--", lw=1, label="0: arrest (a length)")
+    a1.set_xscale("log")
+    a1.set_xlabel(r"$L_1$ (pair $L_1$ / next width)")
+    a1.set_ylabel(r"late $d \ln E / d \ln t$ of the frozen excess")
+    a1.grid(True, which="both", alpha=0.25)
+    a1.legend(fontsize=7)
+    a1.set_title("frozen excess: does it stop falling?", fontsize=8)
+    if lxs:
+        ly = np.array(sorted({r.config.ly for r in res}), dtype=float)
+        a2.plot(ly, np.minimum(1, 30 / ly), "k:", lw=1, label=r"$\ell$ = 30 rows (saturated)")
+    a2.set_xscale("log")
+    a2.set_ylim(0, 1.05)
+    a2.set_xlabel(r"$L_y$")
+    a2.set_ylabel(r"fraction of all elements refreshed in $[10 L_y, s L_y]$")
+    a2.grid(True, which="both", alpha=0.25)
+    a2.legend(fontsize=6)
+    a2.set_title(r"visited area (a length: $\propto 1/L_y$, $\beta$ = 1)", fontsize=8)
+    finish_loglog(
+        a3, r"candidate $\ell$", r"$\chi^2$ on widths $2\ell, 4\ell$ (x: no onset)",
+        "crude model, held-out widths (dashed: fits)", 8, fontsize=7,
+    )  # fmt: skip
+    cands = {c["ell"] for m in out.values() for c in m["crude_fit"].get("candidates", [])}
+    if cands:
+        _candidate_ticks(a3, sorted(cands))
     p = save_png(fig, ctx, "ell_vs_lx")
-    return [p], {"fits": fits, "activity_width_rows": widths}
+    verdict = {}
+    for lx, m in out.items():
+        if "error" in m["crude_fit"]:
+            verdict[lx] = {"error": m["crude_fit"]["error"]}
+            continue
+        planted = m["planted_at_data_sems"]
+        verdict[lx] = {
+            "length_claimed": m["with_control"]["claim_length"],
+            "best_chi2": m["crude_fit"]["best_chi2"],
+            "planted_lengths_found": sum(
+                v["found"] == int(k[3:].split("_")[0]) for k, v in planted.items()
+            ),
+            "planted_lengths": len(planted),
+        }
+    return [p], {"verdict": verdict, "by_Lx": out}

@@ -43,7 +43,7 @@ def zeta_pair(w1, w2) -> tuple[float, float]:
     return z, math.sqrt(var) / math.log(2)
 
 
-def fit_e_inf(Ls, e, se, max_chi2: float = 2.0) -> dict[str, Any]:
+def fit_e_inf(Ls, e, se, max_chi2: float = 2.0, lmin_free: float = 128) -> dict[str, Any]:
     """Weighted least-squares fits ``e(L) = e_inf + A L^(-2/3)`` over ``L >= L_min``, for every
     ``L_min`` that leaves at least 3 sizes.
 
@@ -51,7 +51,8 @@ def fit_e_inf(Ls, e, se, max_chi2: float = 2.0) -> dict[str, Any]:
     ``L_min_where_it_holds``: the smallest ``L_min`` whose fit has ``chi2 / dof <= max_chi2``,
     with its ``e_inf`` and error (``holds`` False, and the fit of the largest ``L_min``, when
     none does). Small sizes need not follow the asymptotic form (``e(L)`` is not monotonic
-    for ``L <= 128`` on the tilted lattice).
+    for ``L <= 128`` on the tilted lattice). ``free_exponent``: the same form with the
+    exponent free, over ``L >= lmin_free`` (None with fewer than 4 such sizes).
     """
     Ls, e, se = (np.asarray(v, dtype=float) for v in (Ls, e, se))
     if Ls.ndim != 1 or not Ls.size == e.size == se.size or Ls.size < 3:
@@ -81,6 +82,31 @@ def fit_e_inf(Ls, e, se, max_chi2: float = 2.0) -> dict[str, Any]:
         "holds": bool(ok),
         "e_inf": fits[lmin]["e_inf"],
         "e_inf_err": fits[lmin]["e_inf_err"],
+        "free_exponent": _fit_free_exponent(Ls, e, se, lmin_free),
+    }
+
+
+def _fit_free_exponent(Ls, e, se, lmin: float) -> dict[str, Any] | None:
+    """``e(L) = e_inf + A L^-omega`` over ``L >= lmin`` with ``omega`` free (profiled on a grid
+    from 0.05 to 2): the exponent the data prefer, when at least 4 sizes are there."""
+    m = Ls >= lmin
+    if m.sum() < 4:
+        return None
+    best = None
+    for om in np.linspace(0.05, 2.0, 391):
+        X = np.vstack([np.ones(m.sum()), Ls[m] ** -om]).T / se[m, None]
+        y = e[m] / se[m]
+        coef = np.linalg.lstsq(X, y, rcond=None)[0]
+        chi2 = float(np.sum((X @ coef - y) ** 2))
+        if best is None or chi2 < best[0]:
+            best = (chi2, om, coef)
+    chi2, om, coef = best
+    return {
+        "L_min": int(lmin),
+        "omega": float(om),
+        "e_inf": float(coef[0]),
+        "A": float(coef[1]),
+        "chi2_per_dof": chi2 / (int(m.sum()) - 3),
     }
 
 
