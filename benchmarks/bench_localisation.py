@@ -45,9 +45,10 @@ import core  # noqa: E402
 from core import ModelConfig, ShearModel, load_result, run_ensemble  # noqa: E402
 from core.kernels import band_width  # noqa: E402
 from shearband.reproduce import localisation as loc  # noqa: E402
+from shearband.reproduce import localisation_power as lp  # noqa: E402
 from shearband.reproduce.estimators import rounded as _r  # noqa: E402
 from shearband.reproduce.fig_hamming import pdt_amplitude, pdt_window  # noqa: E402
-from shearband.reproduce.fig_localisation import tests_of  # noqa: E402
+from shearband.reproduce.fig_localisation import tests_of, widths_of  # noqa: E402
 from shearband.reproduce.fig_roughness import fit_e_inf, zeta_pair  # noqa: E402
 
 CACHE = Path("runs/localisation")
@@ -62,8 +63,13 @@ GROUPS = ("ell", "zeta0", "estar", "pdt", "zetat")
 ELL = {10: (5e9, 16), 20: (1e10, 16), 40: (2e10, 16), 80: (2e10, 8)}
 ELL_TMAX_LY = 1e5
 ELL_MAX_LY = 640
-#: snapshot ages t / L_y of the visited-area test
+#: the widths that decide (issue 18): L_x -> (t/L_y at least, up to L_y, samples at least);
+#: these widths run past the cost cap to that age, with that many samples when the cap's
+#: count would cost more (the extension's widths L_y >= 160 have 8 samples at L_x = 40)
+ELL_DECIDE = {40: (3e4, 640, 8), 80: (3e4, 320, 8)}
+#: snapshot ages t / L_y of the visited-area test, and raw times for the test in raw steps
 ELL_SNAP = loc.AREA_AGES
+ELL_SNAP_RAW = loc.AREA_RAW_TIMES
 
 
 @dataclass
@@ -113,10 +119,15 @@ def ell_widths(lx: int) -> list[int]:
 
 def ell_cases() -> list[Case]:
     out = []
-    for lx, (cap, samples) in ELL.items():
+    for lx, (cap, samples_cap) in ELL.items():
         for ly in ell_widths(lx):
             steps = int(min(ELL_TMAX_LY * ly, cap / (lx * ly)))
-            snaps = tuple(s * ly for s in ELL_SNAP if s * ly < steps) + (steps,)
+            samples = samples_cap
+            age, ly_max, n_min = ELL_DECIDE.get(lx, (0.0, 0, 0))
+            if ly <= ly_max and steps < age * ly:
+                steps, samples = int(age * ly), n_min
+            raw = {t for t in ELL_SNAP_RAW if t < steps}
+            snaps = tuple(sorted({s * ly for s in ELL_SNAP if s * ly < steps} | raw)) + (steps,)
             out.append(
                 Case(
                     "ell",
@@ -220,28 +231,49 @@ def run_case(c: Case, threads: int, command: str) -> core.EnsembleResult:
         kw["hamming_windows"] = c.extra["hamming_windows"]
     big = c.config.lx * c.config.ly >= 2048**2
     t0 = time.perf_counter()
-    res = run_ensemble(
-        c.config,
-        c.steps,
-        c.samples,
-        seed=c.seed,
-        observables=c.observables,
-        times=c.times,
-        threads=threads,
-        batch_size=threads if big else None,
-        command=command,
-        **kw,
-    )
+    _path(c).parent.mkdir(parents=True, exist_ok=True)
+    ckpt = _checkpoint(c)
+    # a long case checkpoints every CHECKPOINT_EVERY s and resumes from its checkpoint
+    # (bit-identical to the uninterrupted run) when one with the same spec is there
+    if ckpt.exists() and core.ensemble.read_checkpoint_meta(ckpt).get("info") == {
+        "case_spec": c.spec()
+    }:
+        res = core.resume_ensemble(ckpt, checkpoint_every=CHECKPOINT_EVERY, threads=threads)
+    else:
+        res = run_ensemble(
+            c.config,
+            c.steps,
+            c.samples,
+            seed=c.seed,
+            observables=c.observables,
+            times=c.times,
+            threads=threads,
+            batch_size=threads if big else None,
+            command=command,
+            checkpoint=ckpt,
+            checkpoint_every=CHECKPOINT_EVERY,
+            checkpoint_info={"case_spec": c.spec()},
+            **kw,
+        )
     res.meta["case_spec"] = c.spec()
     res.meta["elapsed_s"] = round(time.perf_counter() - t0, 2)
-    _path(c).parent.mkdir(parents=True, exist_ok=True)
     res.save(_path(c))
+    ckpt.unlink(missing_ok=True)
     return res
+
+
+CHECKPOINT_EVERY = 60.0
+
+
+def _checkpoint(c: Case) -> Path:
+    return ROOT / CACHE / f"{c.key}.checkpoint.npz"
 
 
 def cmd_run(args: argparse.Namespace, command: str) -> None:
     cases = [c for c in all_cases() if c.group in args.only]
-    todo = [c for c in cases if load_case(c) is None]
+    # cheapest first: an interrupted run leaves the most cases done (the long ones resume
+    # from their checkpoints)
+    todo = sorted((c for c in cases if load_case(c) is None), key=lambda c: c.cost)
     print(f"{len(cases)} cases, {len(todo)} to run, {sum(c.cost for c in todo):.3g} element-steps")
     with tqdm(total=sum(c.cost for c in todo), unit="el", unit_scale=True) as bar:
         for c in todo:
@@ -258,8 +290,15 @@ N_BOOT = 50
 
 
 def analyse_ell_lx(results: list[core.EnsembleResult]) -> dict[str, Any]:
-    """Every localisation test on the ensembles of one L_x (seeded by L_x)."""
-    return tests_of(results, n_boot=N_BOOT)
+    """Every localisation test on the ensembles of one L_x (seeded by L_x), and the checks of
+    what they can tell (``localisation_power.checks``: non-collapse, power, controls that can
+    fail, the frozen excess at equal age)."""
+    out = tests_of(results, n_boot=N_BOOT)
+    lx = results[0].config.lx
+    ws = widths_of(results)
+    with tqdm(desc=f"checks L_x = {lx}", unit="fit", leave=False) as bar:  # crude fits
+        out["checks"] = lp.checks(ws, seed=lx, progress=lambda: bar.update(1))
+    return out
 
 
 def analyse_zeta0(res: dict[str, core.EnsembleResult]) -> dict[str, Any]:
@@ -327,6 +366,70 @@ def analyse_estar(res: dict[str, core.EnsembleResult]) -> dict[str, Any]:
     return out
 
 
+#: the sizes from which the e_inf variants are fitted (each leaves at least 4 sizes)
+E_INF_LMIN = (128, 256, 512)
+
+
+def e_inf_variants(Ls, e, se) -> dict[str, Any]:
+    """How much ``e_inf`` depends on the form fitted: ``e_inf + A L^-2/3`` (as quoted),
+    ``+ B L^-1`` added, and the exponent free, each over ``L >= L_min`` for ``E_INF_LMIN``."""
+    Ls, e, se = (np.asarray(v, dtype=float) for v in (Ls, e, se))
+    out: dict[str, Any] = {}
+    for lmin in E_INF_LMIN:
+        m = Ls >= lmin
+        if m.sum() < 4:
+            continue
+        row = {}
+        for name, cols in (("L^-2/3", (-2 / 3,)), ("L^-2/3 + L^-1", (-2 / 3, -1.0))):
+            X = np.vstack([np.ones(m.sum())] + [Ls[m] ** p for p in cols]).T / se[m, None]
+            y = e[m] / se[m]
+            coef = np.linalg.lstsq(X, y, rcond=None)[0]
+            cov = np.linalg.inv(X.T @ X)
+            dof = int(m.sum()) - X.shape[1]
+            row[name] = {
+                "e_inf": _r(float(coef[0]), 6),
+                "e_inf_err": _r(math.sqrt(cov[0, 0]), 2),
+                "chi2_per_dof": _r(float(np.sum((X @ coef - y) ** 2)) / dof) if dof else None,
+            }
+        free = fit_e_inf(Ls, e, se, lmin_free=lmin)["free_exponent"]
+        if free is not None:
+            row["free exponent"] = {k: _r(v, 6) for k, v in free.items() if k != "L_min"}
+        out[str(lmin)] = row
+    return out
+
+
+def _p_2_8(h: np.ndarray) -> float:
+    """``P(2 <= d <= 8)`` of summed histograms ``h`` (samples x d)."""
+    tot = h.sum()
+    return float(h[:, 2:9].sum() / tot) if tot > 0 else float("nan")
+
+
+def pdt_ratios(res: dict[str, core.EnsembleResult], n_boot: int = 400, seed: int = 0):
+    """The fixed-window amplitude ``P(2 <= d <= 8)`` per size and its ratio per doubling of
+    ``L``, with bootstrap errors (samples redrawn within each size), and their geometric mean.
+    Unlike the amplitude fitted at a fixed slope of -3, it does not move with the slope."""
+    rng = np.random.default_rng(seed)
+    by = {r.config.lx: r.raw("hamming_hist")[:, 0, :] for r in res.values()}
+    Ls = sorted(by)
+    boot = {L: np.array([_p_2_8(by[L][rng.integers(0, len(by[L]), len(by[L]))])
+                         for _ in range(n_boot)]) for L in Ls}  # fmt: skip
+    per = {str(L): [_r(_p_2_8(by[L]), 4), _r(float(boot[L].std(ddof=1)), 2)] for L in Ls}
+    ratios, logs = {}, []
+    for a, b in zip(Ls[:-1], Ls[1:], strict=True):
+        r = _p_2_8(by[b]) / _p_2_8(by[a])
+        rb = boot[b] / boot[a]
+        ratios[f"{a}->{b}"] = [_r(r, 3), _r(float(rb.std(ddof=1)), 2)]
+        logs.append(np.log(rb))
+    g = np.exp(np.mean(logs, axis=0))
+    gm = math.exp(np.mean([math.log(_p_2_8(by[b]) / _p_2_8(by[a]))
+                           for a, b in zip(Ls[:-1], Ls[1:], strict=True)]))  # fmt: skip
+    return {
+        "P_2_to_8_[value,err]": per,
+        "ratio_per_doubling_[value,err]": ratios,
+        "geometric_mean_ratio_[value,err]": [_r(gm, 3), _r(float(g.std(ddof=1)), 2)],
+    }
+
+
 def analyse_pdt(res: dict[str, core.EnsembleResult]) -> dict[str, Any]:
     rows = {}
     for r in sorted(res.values(), key=lambda r: r.config.lx):
@@ -353,6 +456,7 @@ def analyse_pdt(res: dict[str, core.EnsembleResult]) -> dict[str, Any]:
                for a, b in zip(Ls[:-1], Ls[1:], strict=True)}  # fmt: skip
     return {
         "t_over_L": PDT_TAU,
+        "fixed_window": pdt_ratios(res),
         "by_L": {str(k): v for k, v in rows.items()},
         "amplitude_ratio_per_doubling_A": ratio_A,
         "amplitude_ratio_per_doubling_P_d_2_to_8": ratio_P,
@@ -376,6 +480,29 @@ def analyse_zetat(res: dict[str, core.EnsembleResult]) -> dict[str, Any]:
             rows[f"t_{lo:.0e}_{hi:.0e}"] = _r(zeta_pair(w1[:, m].mean(1), w2[:, m].mean(1)), 3)
         out[f"{L}/{2 * L}"] = {"zeta_[value,err]": rows, "t_over_2L_at_end": _r(t[-1] / (2 * L))}
     return out
+
+
+def carry_over(out: dict[str, Any], path: Path) -> None:
+    """Keep the sections (and their cases) of the groups that were not recomputed from the
+    previous JSON at ``path``, so that one group can be rerun without the others; the JSON
+    lists them under ``carried_over``."""
+    if not path.exists():
+        return
+    old = json.loads(path.read_text())
+    kept = []
+    for g in GROUPS:
+        if g in out and out[g]:
+            continue
+        if g not in old:
+            continue
+        out[g] = old[g]
+        kept.append(g)
+        for k, v in old.get("cases", {}).items():
+            if k.startswith(g + "_") and k not in out["cases"]:
+                out["cases"][k] = v
+    out["missing_cases"] = [k for k in out["missing_cases"] if k not in out["cases"]]
+    if kept:
+        out["carried_over"] = {"groups": kept, "from": str(path.relative_to(ROOT))}
 
 
 def cmd_analyse(args: argparse.Namespace, command: str) -> dict[str, Any]:
@@ -428,6 +555,9 @@ def cmd_analyse(args: argparse.Namespace, command: str) -> dict[str, Any]:
     if group("zetat"):
         out["zetat"] = analyse_zetat(group("zetat"))
     path = ROOT / args.out
+    carry_over(out, path)
+    for v in out.get("estar", {}).values():
+        v["e_inf_variants"] = e_inf_variants(v["L"], v["e_star"], v["e_star_sem"])
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(out, indent=1) + "\n")
     print(f"wrote {args.out}")
@@ -439,7 +569,123 @@ def cmd_analyse(args: argparse.Namespace, command: str) -> dict[str, Any]:
 # ---------------------------------------------------------------------------------------------
 
 FIGURES = Path("docs/figures")
-AREA_CASES = ((1, 1000), (10, 1000), (100, 1000))
+#: the visited-area windows drawn: ages t / L_y, then raw steps
+AREA_CASES = ((10, 1000), (1000, 10_000), (10_000, 100_000))
+AREA_RAW_CASES = ((10_000, 100_000), (100_000, 1_000_000), (1_000_000, 3_000_000))
+
+
+def _save(fig, plt, name: str) -> Path:
+    p = ROOT / FIGURES / name
+    fig.tight_layout()
+    fig.savefig(p, dpi=110)
+    plt.close(fig)
+    return p
+
+
+def _area_figure(plt, d: dict[str, Any], lxs: list[str]) -> Path:
+    """Visited rows per column against L_y: windows of age (top) and of raw steps (bottom)."""
+    fig, axes = plt.subplots(2, len(lxs), figsize=(3.6 * len(lxs), 6.8), squeeze=False)
+    for col, lx in enumerate(lxs):
+        area = d["ell"][lx]["visited_area"]
+        for row, (cases, fmt) in enumerate(
+            ((AREA_CASES, "theta{}_to_s{}"), (AREA_RAW_CASES, "raw{}_to_{}"))
+        ):
+            ax = axes[row][col]
+            for (a, b), mk in zip(cases, "os^", strict=True):
+                v = area.get(fmt.format(a, b))
+                if v is None:
+                    continue
+                unit = "t/L_y" if row == 0 else "t"
+                lab = f"{unit} = {a:g} to {b:g}"
+                if v.get("beta") is not None:
+                    lab += rf": $\beta$ = {v['beta']:.2f} $\pm$ {v['beta_err']:.2f}"
+                    lab += f" ({v['widths']} widths)"
+                err = [np.nan if e is None else e for e in v["rows_per_column_sem"]]
+                ax.errorbar(v["Ly"], v["rows_per_column"], yerr=err, fmt=mk + "-", ms=4, lw=1,
+                            capsize=1.5, label=lab)  # fmt: skip
+            ly = np.array(d["ell"][lx]["Ly"], dtype=float)
+            ax.plot(ly, ly, "k--", lw=0.8, label="every row ($\\beta$ = 0)")
+            ax.plot(ly, np.full_like(ly, 30.0), "k:", lw=1, label="30 rows ($\\beta$ = 1)")
+            ax.set_xscale("log")
+            ax.set_yscale("log")
+            ax.set_xticks(ly, [str(int(v)) for v in ly])
+            ax.minorticks_off()
+            ax.set_xlabel(r"$L_y$")
+            window = "age $t/L_y$" if row == 0 else "raw steps $t$"
+            ax.set_title(f"L_x = {lx}, windows in {window}", fontsize=9)
+            ax.grid(True, which="both", alpha=0.25)
+            ax.legend(fontsize=5.5)
+        axes[0][col].set_ylabel("rows per column refreshed in the window")
+        axes[1][col].set_ylabel("rows per column refreshed in the window")
+    fig.suptitle("visited area, all columns: a length saturates it (flat), none scales it with "
+                 "L_y", fontsize=9)  # fmt: skip
+    return _save(fig, plt, "repro_ell_area.png")
+
+
+def _excess_age_figure(plt, d: dict[str, Any], lxs: list[str]) -> Path:
+    """Frozen-excess slopes of every pair at equal age, beside the scale-free control's."""
+    fig, axes = plt.subplots(1, len(lxs), figsize=(3.6 * len(lxs), 3.6), squeeze=False)
+    for ax, lx in zip(axes[0], lxs, strict=True):
+        ch = d["ell"][lx]["checks"]
+        data, ctrl = ch["excess_equal_age"], ch["excess_equal_age_control"]
+        cols = plt.cm.viridis(np.linspace(0, 0.9, len(data)))
+        for (pair, v), c in zip(data.items(), cols, strict=True):
+            pts = [(float(a), sv[0], sv[1]) for a, sv in v["slope_[value,err]"].items() if sv]
+            if not pts:
+                continue
+            a, y, e = (np.array(q, dtype=float) for q in zip(*pts, strict=True))
+            ax.errorbar(a, y, yerr=e, fmt="o-", ms=3, lw=1, capsize=1.5, color=c, label=pair)
+            cp = [(float(k), m[0]) for k, m in ctrl.get(pair, {}).items() if m]
+            if cp:
+                ca, cy = (np.array(q, dtype=float) for q in zip(*cp, strict=True))
+                ax.plot(ca, cy, ":", color=c, lw=1)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_xscale("log")
+        ax.set_xlabel(r"age $t / L_2$ at the end of the decade fitted")
+        ax.set_title(f"L_x = {lx} (dotted: scale-free control)", fontsize=9)
+        ax.grid(True, which="both", alpha=0.25)
+        ax.legend(fontsize=6)
+    axes[0][0].set_ylabel(r"slope $d \ln E / d \ln t$ of the frozen excess")
+    fig.suptitle("frozen excess at equal age: 0 is arrest (a length)", fontsize=9)
+    return _save(fig, plt, "repro_ell_excess_age.png")
+
+
+def _power_figure(plt, d: dict[str, Any], lxs: list[str]) -> Path:
+    """Left: the share of planted lengths found against the pre-onset non-collapse. Right: the
+    best chi2 of the scale-free controls beside the data's."""
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    cols = plt.cm.viridis(np.linspace(0, 0.85, len(lxs)))
+    for k, (lx, c) in enumerate(zip(lxs, cols, strict=True)):
+        ch = d["ell"][lx]["checks"]
+        by = ch["power"]["by_delta"]
+        const = sorted((abs(v["delta"]), v["power"]) for n, v in by.items() if n[0] in "+-")
+        x, y = zip(*const, strict=True)
+        a1.plot(100 * np.array(x), y, "o-", color=c, label=f"L_x = {lx}")
+        nc = ch["noncollapse"]["mean"]
+        for name, mk, win in (("measured_early", "*", "1-10"), ("measured_profile", "X", "10-100")):
+            if nc.get(win) is not None:
+                a1.plot(100 * abs(nc[win][0]), by[name]["power"], mk, color=c, ms=10, mec="k")
+        for j, (name, mk) in enumerate((("measured_early", "."), ("measured_profile", "x"))):
+            v = ch["control"][name]["best_chi2"]
+            a2.plot(np.full(len(v), k + 0.15 * (2 * j - 1)), v, mk, color=c, alpha=0.6)
+        a2.plot([k], [ch["control"]["measured_profile"]["data_best_chi2"]], "*", ms=14,
+                color="tab:red", mec="k")  # fmt: skip
+    a1.set_xlabel("pre-onset non-collapse per doubling of $L_y$ (%)")
+    a1.set_ylabel("planted lengths found (share)")
+    a1.set_ylim(-0.03, 1.03)
+    a1.grid(True, alpha=0.3)
+    a1.legend(fontsize=7, title="* measured at t/L_y 1-10, X the measured profile (at 10-100)",
+              title_fontsize=6)  # fmt: skip
+    a1.set_title("power of the crude-model test (smeared onsets, the data's noise)", fontsize=9)
+    a2.axhline(2.0, color="k", ls="--", lw=1, label="acceptance (2)")
+    a2.set_xticks(range(len(lxs)), [f"L_x = {lx}" for lx in lxs])
+    a2.set_yscale("log")
+    a2.set_ylabel(r"best $\chi^2$ per point")
+    a2.set_title("scale-free controls (. early non-collapse, x measured profile) and the data "
+                 "(red star)", fontsize=8)  # fmt: skip
+    a2.grid(True, which="both", alpha=0.3)
+    a2.legend(fontsize=7)
+    return _save(fig, plt, "repro_ell_power.png")
 
 
 def cmd_figures(args: argparse.Namespace) -> list[Path]:
@@ -476,35 +722,9 @@ def cmd_figures(args: argparse.Namespace) -> list[Path]:
     fig.savefig(out[-1], dpi=110)
     plt.close(fig)
 
-    fig, axes = plt.subplots(1, len(lxs), figsize=(3.6 * len(lxs), 3.6), squeeze=False)
-    for ax, lx in zip(axes[0], lxs, strict=True):
-        area = d["ell"][lx]["visited_area"]
-        for (th, s_end), mk in zip(AREA_CASES, "os^", strict=True):
-            v = area.get(f"theta{th}_to_s{s_end}")
-            if v is None:
-                continue
-            lab = rf"$t/L_y$ = {th} to {s_end}"
-            if v.get("beta") is not None:
-                lab += rf": $\beta$ = {v['beta']:.2f} $\pm$ {v['beta_err']:.2f}"
-            ax.errorbar(v["Ly"], v["fraction"], yerr=v["fraction_sem"], fmt=mk + "-", ms=4,
-                        lw=1, capsize=1.5, label=lab)  # fmt: skip
-        ly = np.array(d["ell"][lx]["Ly"], dtype=float)
-        ax.plot(ly, np.minimum(1, 30 / ly), "k:", lw=1, label=r"$\ell$ = 30 rows (saturation)")
-        ax.set_xscale("log")
-        ax.set_xticks(ly, [str(int(v)) for v in ly])
-        ax.minorticks_off()
-        ax.set_ylim(0, 1.05)
-        ax.set_xlabel(r"$L_y$")
-        ax.set_title(f"L_x = {lx}", fontsize=9)
-        ax.grid(True, which="both", alpha=0.25)
-        ax.legend(fontsize=6)
-    axes[0][0].set_ylabel(r"fraction of all elements refreshed in $[\theta L_y, s L_y]$")
-    title = r"visited area, all columns (fraction $\propto L_y^{-\beta}$; a length: $\beta$ = 1)"
-    fig.suptitle(title, fontsize=9)
-    fig.tight_layout()
-    out.append(ROOT / FIGURES / "repro_ell_area.png")
-    fig.savefig(out[-1], dpi=110)
-    plt.close(fig)
+    out.append(_area_figure(plt, d, lxs))
+    out.append(_excess_age_figure(plt, d, lxs))
+    out.append(_power_figure(plt, d, lxs))
     for p in out:
         print(f"wrote {p.relative_to(ROOT)}")
     return out

@@ -82,6 +82,7 @@ __all__ = [
     "extended_curve",
     "ell_tests",
     "AREA_AGES",
+    "AREA_RAW_TIMES",
 ]
 
 
@@ -614,35 +615,68 @@ def _decimated(t: np.ndarray, per_decade: int = 5) -> np.ndarray:
     return np.unique(np.concatenate([k, [t.size - 1]]))
 
 
+def _area_row(snapshots, scale: int, t1: int, t2: int, n_boot: int, seed: int):
+    """The visited fraction between ``t1 L_y^scale`` and ``t2 L_y^scale`` (``scale`` 1: ages,
+    0: raw steps) of every width that has both snapshots, and ``beta`` over them (two widths
+    or more; ``widths`` says how many); None with fewer than two widths."""
+    lys, fr = [], []
+    for ly in sorted(snapshots):
+        snaps, st = snapshots[ly]
+        st = [int(v) for v in st]
+        a, b = t1 * ly**scale, t2 * ly**scale
+        if a in st and b in st:
+            lys.append(ly)
+            fr.append(visited_fraction(snaps, st, a, b))
+    if len(lys) < 2:
+        return None
+    row = {
+        "Ly": lys,
+        "fraction": [rounded(f.mean()) for f in fr],
+        "fraction_sem": [
+            rounded(f.std(ddof=1) / math.sqrt(f.size)) if f.size > 1 else None for f in fr
+        ],
+        "rows_per_column": [rounded(f.mean() * ly) for f, ly in zip(fr, lys, strict=True)],
+        "rows_per_column_sem": [
+            rounded(f.std(ddof=1) / math.sqrt(f.size) * ly) if f.size > 1 else None
+            for f, ly in zip(fr, lys, strict=True)
+        ],
+        "widths": len(lys),
+    }
+    if all(np.all(f > 0) for f in fr):
+        b = area_exponent(lys, fr, n_boot=n_boot, seed=seed)
+        row |= {"beta": rounded(b["beta"]), "beta_err": rounded(b["beta_err"])}
+    return row
+
+
+#: raw times (steps) of the visited-area test in raw time: windows from each to the next
+#: one and to ten times it, the same for every width
+AREA_RAW_TIMES = tuple(int(m * 10**k) for k in range(2, 8) for m in (1, 3))
+
+
 def _area_tests(
     snapshots: dict[int, tuple[np.ndarray, Sequence[int]]], n_boot: int, seed: int
 ) -> dict[str, Any]:
+    """The visited area between ages ``theta L_y`` and ``s L_y`` (``theta{a}_to_s{b}``), and in
+    raw time between ``T1`` and ``T2`` steps (``raw{T1}_to_{T2}``), the same for every width:
+    a band that localises and relocates at a fixed rate per raw step visits a number of rows
+    independent of ``L_y`` there (``beta`` = 1), which windows in ``t / L_y`` (longer in raw
+    time for wider widths) would hide."""
     out: dict[str, Any] = {}
     for th in AREA_AGES:
         for s_end in AREA_AGES:
             if s_end <= th:
                 continue
-            lys, fr = [], []
-            for ly in sorted(snapshots):
-                snaps, st = snapshots[ly]
-                st = [int(v) for v in st]
-                if th * ly in st and s_end * ly in st:
-                    lys.append(ly)
-                    fr.append(visited_fraction(snaps, st, th * ly, s_end * ly))
-            if len(lys) < 2:
+            row = _area_row(snapshots, 1, th, s_end, n_boot, seed)
+            if row is not None:
+                out[f"theta{th}_to_s{s_end}"] = row
+    raw = AREA_RAW_TIMES
+    for i, t1 in enumerate(raw):
+        for t2 in raw[i + 1 :]:
+            if t2 not in (raw[i + 1], 10 * t1):
                 continue
-            row = {
-                "Ly": lys,
-                "fraction": [rounded(f.mean()) for f in fr],
-                "fraction_sem": [
-                    rounded(f.std(ddof=1) / math.sqrt(f.size)) if f.size > 1 else None for f in fr
-                ],
-                "rows_per_column": [rounded(f.mean() * ly) for f, ly in zip(fr, lys, strict=True)],
-            }
-            if len(lys) >= 3 and all(np.all(f > 0) for f in fr):
-                b = area_exponent(lys, fr, n_boot=n_boot, seed=seed)
-                row |= {"beta": rounded(b["beta"]), "beta_err": rounded(b["beta_err"])}
-            out[f"theta{th}_to_s{s_end}"] = row
+            row = _area_row(snapshots, 0, t1, t2, n_boot, seed)
+            if row is not None:
+                out[f"raw{t1}_to_{t2}"] = row
     return out
 
 
