@@ -730,9 +730,139 @@ def cmd_figures(args: argparse.Namespace) -> list[Path]:
     return out
 
 
+# ---------------------------------------------------------------------------------------------
+# tables (from the JSON): the markdown quoted in docs/reproduction.md
+# ---------------------------------------------------------------------------------------------
+
+
+def _pm(v, nd: int = 2) -> str:
+    return "-" if v is None else f"{v[0]:.{nd}f} +- {v[1]:.{nd}f}"
+
+
+def _q(v) -> str:
+    return " / ".join(f"{x:.2f}" for x in v)
+
+
+def _ctl(x: dict[str, Any]) -> str:
+    if x["control_mean"] is None:
+        return "-"
+    return f"{x['control_mean']:.1f} +- {x['control_sd'] or 0:.1f}"
+
+
+#: the visited-area windows of the table: ages, then raw steps
+AREA_TABLE = (
+    ("theta1000_to_s10000", "t/L_y 1e3-1e4"),
+    ("theta10000_to_s100000", "t/L_y 1e4-1e5"),
+    ("raw100000_to_1000000", "t 1e5-1e6"),
+    ("raw1000000_to_3000000", "t 1e6-3e6"),
+)
+EXCESS_TABLE_AGES = ("1e+04", "3e+04", "5e+04")
+
+
+def _runs_table(d: dict[str, Any]) -> list[str]:
+    out = ["| L_x | L_y | t/L_y reached | samples | element-steps | time (s) |",
+           "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for k, c in d["cases"].items():
+        if k.startswith("ell_"):
+            cf = c["config"]
+            cost = cf["lx"] * cf["ly"] * c["steps"] * c["samples"]
+            out.append(f"| {cf['lx']} | {cf['ly']} | {c['steps'] / cf['ly']:.3g} | "
+                       f"{c['samples']} | {cost:.2e} | {c['elapsed_s']} |")  # fmt: skip
+    return out
+
+
+def _power_table(ell: dict[str, Any], lxs: list[str]) -> list[str]:
+    names = list(ell[lxs[0]]["checks"]["power"]["by_delta"])
+    out = ["| L_x | non-collapse per doubling, t/L_y 1-10 / 10-100 / 100-1000 | "
+           + " | ".join(f"power at {n}" for n in names) + " |",
+           "| --- | --- | " + " | ".join("---" for _ in names) + " |"]  # fmt: skip
+    for lx in lxs:
+        ch = ell[lx]["checks"]
+        wins = ("1-10", "10-100", "100-1000")
+        nc = " / ".join(_pm(ch["noncollapse"]["mean"][w], 3) for w in wins)
+        pw = ch["power"]["by_delta"]
+        cells = " | ".join(f"{pw[n]['found']}/{pw[n]['planted']}" for n in names)
+        out.append(f"| {lx} | {nc} | {cells} |")
+    return out
+
+
+def _control_table(ell: dict[str, Any], lxs: list[str]) -> list[str]:
+    out = ["| L_x | data: best chi2 | control, early non-collapse: chi2 5/50/95 %, false "
+           "lengths | control, measured profile: chi2 5/50/95 %, false lengths, share >= data |",
+           "| --- | --- | --- | --- |"]  # fmt: skip
+    for lx in lxs:
+        c = ell[lx]["checks"]["control"]
+        e, p = c["measured_early"], c["measured_profile"]
+        out.append(
+            f"| {lx} | {e['data_best_chi2']:.2f} | {_q(e['best_chi2_q05_q50_q95'])}, "
+            f"{e['false_lengths']}/{e['reps']} | {_q(p['best_chi2_q05_q50_q95'])}, "
+            f"{p['false_lengths']}/{p['reps']}, {p['control_at_or_above_data']:.2f} |"
+        )
+    return out
+
+
+def _literal_table(ell: dict[str, Any], lxs: list[str]) -> list[str]:
+    out = ["| L_x | t | widths | data | control (early) | control (profile) |",
+           "| --- | --- | --- | --- | --- | --- |"]  # fmt: skip
+    for lx in lxs:
+        c = ell[lx]["checks"]["control"]
+        for t, v in c["measured_profile"]["literal_intercept"].items():
+            e = c["measured_early"]["literal_intercept"][t]
+            data = "-" if v["data"] is None else f"{v['data']:.1f}"
+            lys = f"{v['Ly'][0]}-{v['Ly'][-1]}" if v["Ly"] else "-"
+            out.append(f"| {lx} | {t} | {lys} | {data} | {_ctl(e)} | {_ctl(v)} |")
+    return out
+
+
+def _excess_table(ell: dict[str, Any], lxs: list[str]) -> list[str]:
+    ages = EXCESS_TABLE_AGES
+    out = ["| L_x | pair | age reached | "
+           + " | ".join(f"slope at t/L_2 = {a} (control)" for a in ages) + " |",
+           "| --- | --- | --- | " + " | ".join("---" for _ in ages) + " |"]  # fmt: skip
+    for lx in lxs:
+        ch = ell[lx]["checks"]
+        for pair, v in ch["excess_equal_age"].items():
+            ctl = ch["excess_equal_age_control"].get(pair, {})
+            cells = []
+            for a in ages:
+                sv = v["slope_[value,err]"].get(a)
+                cells.append("-" if sv is None else f"{_pm(sv)} ({_pm(ctl.get(a))})")
+            out.append(f"| {lx} | {pair} | {v['age_reached']:.3g} | " + " | ".join(cells) + " |")
+    return out
+
+
+def _area_table(ell: dict[str, Any], lxs: list[str]) -> list[str]:
+    out = ["| L_x | window | L_y | rows per column | beta (widths) |",
+           "| --- | --- | --- | --- | --- |"]  # fmt: skip
+    for lx in lxs:
+        a = ell[lx]["visited_area"]
+        for k, lab in AREA_TABLE:
+            v = a.get(k)
+            if v is None:
+                continue
+            pairs = zip(v["rows_per_column"], v["rows_per_column_sem"], strict=True)
+            rows = ", ".join(f"{r:.1f} +- {e or 0:.1f}" for r, e in pairs)
+            beta = "-" if v.get("beta") is None else f"{v['beta']:.2f} +- {v['beta_err']:.2f}"
+            ly = ", ".join(str(x) for x in v["Ly"])
+            out.append(f"| {lx} | {lab} | {ly} | {rows} | {beta} ({v['widths']}) |")
+    return out
+
+
+def cmd_tables(args: argparse.Namespace) -> str:
+    """The ell tables of ``docs/reproduction.md``, printed as markdown from the JSON."""
+    d = json.loads((ROOT / args.out).read_text())
+    ell = d["ell"]
+    lxs = sorted(ell, key=int)
+    parts = [_runs_table(d)] + [
+        f(ell, lxs) for f in (_power_table, _control_table, _literal_table, _excess_table,
+                              _area_table)
+    ]  # fmt: skip
+    return "\n\n".join("\n".join(p) for p in parts)
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("stage", choices=("run", "analyse", "figures"))
+    ap.add_argument("stage", choices=("run", "analyse", "figures", "tables"))
     ap.add_argument("--only", default=",".join(GROUPS), help="comma-separated groups")
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--out", default=str(OUT))
@@ -748,6 +878,8 @@ def main(argv=None) -> None:
         cmd_run(args, command)
     elif args.stage == "analyse":
         cmd_analyse(args, command)
+    elif args.stage == "tables":
+        print(cmd_tables(args))
     else:
         cmd_figures(args)
 
