@@ -67,9 +67,12 @@ def parse_args(cls: type[T], argv: Sequence[str] | None, prog: str, description:
 
 def argv_of(args: Any) -> list[str]:
     """The command-line arguments that give the dataclass ``args`` (the fields that differ
-    from their defaults): what a run records as its command, however it was called."""
+    from their defaults, ``force`` aside): what a run records as its command, however it was
+    called."""
     out: list[str] = []
     for f in dataclasses.fields(args):
+        if f.name == "force":  # how to treat existing outputs, not what the run is
+            continue
         value = getattr(args, f.name)
         default = f.default_factory() if f.default_factory is not dataclasses.MISSING else f.default
         if value != default:
@@ -79,8 +82,10 @@ def argv_of(args: Any) -> list[str]:
 
 
 def usage_error(prog: str, message: str) -> NoReturn:
-    """``prog: error: message`` on stderr and exit status 2, as argparse reports a bad flag."""
-    print(f"{prog}: error: {message}", file=sys.stderr)
+    """``prog: error: message`` on one line of stderr and exit status 2, as argparse reports a
+    bad flag (the convention of every command of ``agents`` and ``shear_env``)."""
+    one_line = " ".join(str(message).splitlines())
+    print(f"{prog}: error: {one_line}", file=sys.stderr)
     raise SystemExit(2)
 
 

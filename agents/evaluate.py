@@ -10,7 +10,10 @@ mean action). The best constant range is searched on the *training* seeds
 file); its env settings come from its JSON. A Stable-Baselines3 ``.zip`` is refused unless
 ``--trust-pickle``, which loads it with SB3's ``PPO.load`` and so RUNS ANY CODE IN THE ZIP.
 Everything is checked before the work starts: the model and its spaces against the env, the
-seeds, ``--grid-step`` and ``--out``.
+seeds (at most ``shear_env.checks.MAX_EPISODES`` per range), ``--grid-step`` and ``--out``
+(its folder exists and takes a file; an existing file needs ``--force``; never the model's own
+files). A bad input is one line ``agents.evaluate: error: ...`` on stderr and exit status 2;
+a result that cannot be written is printed to stdout instead, never lost.
 
 JSON (``--json``, strict: ``null`` where a number is undefined, e.g. the sem of one episode):
 ``policies`` maps ``ppo``, ``noop``, ``random``, ``best_constant`` and ``schedule`` to
@@ -29,7 +32,7 @@ default condition distribution and, with ``--corners``, at the four corner condi
 (``rho_init`` in {0, 0.3} x ``stress_limit`` in {0.45, 0.6}):
 
     python -m agents.evaluate agents/models/ShearBand-v1_16x16.safetensors \
-        --seeds 100000:100200 --corners --out agents/models/ShearBand-v1_16x16.eval.json
+        --seeds 100000:100200 --corners --out agents/models/ShearBand-v1_16x16.eval.json --force
 
 Its JSON gives per condition set the return, normalised return, cost and dead-time fraction
 (mean and standard error) of every policy, the per-episode returns, PPO's paired differences
@@ -43,7 +46,6 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import os
 import warnings
 from pathlib import Path
 from typing import Any
@@ -63,8 +65,18 @@ from agents.baselines import (
     schedule,
     search_best_constant,
 )
-from agents.policy_io import LoadedPolicy, dumps_strict, json_safe, load_policy, repo_path
+from agents.policy_io import MAX_EPISODE_STEPS as MAX_STEPS
+from agents.policy_io import (
+    LoadedPolicy,
+    dumps_strict,
+    json_safe,
+    load_policy,
+    model_inputs,
+    repo_path,
+)
+from core.ensemble.storage import atomic_write_text
 from shear_env import ENV_ID, MAX_EPISODE_STEPS
+from shear_env.checks import MAX_EPISODES, check_output, check_seed_range
 from shear_env.policies import ConstantRange
 
 POLICY_ORDER = ("ppo", "noop", "random", "best_constant", "schedule")
@@ -78,15 +90,16 @@ V1_TUNED = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "ref
 V1_TUNE_SEEDS = range(0, 64)
 
 
-def parse_seeds(text: str) -> range:
-    """``"A:B"`` -> ``range(A, B)``."""
+def parse_seeds(text: str, what: str = "seeds") -> range:
+    """``"A:B"`` -> ``range(A, B)``: at most ``shear_env.checks.MAX_EPISODES`` seeds, all
+    below ``2**63`` (ValueError otherwise)."""
     try:
         a, b = (int(v) for v in text.split(":"))
     except ValueError:
-        raise ValueError(f"seeds must look like A:B (seeds A ... B-1), got {text!r}") from None
+        raise ValueError(f"{what} must look like A:B (seeds A ... B-1), got {text!r}") from None
     if not 0 <= a < b:
-        raise ValueError(f"seeds A:B need 0 <= A < B, got {text!r}")
-    return range(a, b)
+        raise ValueError(f"{what} A:B need 0 <= A < B, got {text!r}")
+    return check_seed_range(range(a, b), what)
 
 
 MAX_GRID = 100_000  # constant ranges in the grid search
@@ -111,18 +124,11 @@ def check_grid_step(step: Any) -> float:
     return float(step)
 
 
-def check_out(path: str | Path) -> Path:
-    """A path the JSON can be written to (its folder exists and is writable; it is not a
-    folder), or a ValueError: checked before the evaluation runs."""
-    p = Path(path)
-    parent = p.parent
-    if p.is_dir():
-        raise ValueError(f"--out {p} is a directory; give a file path")
-    if not parent.is_dir():
-        raise ValueError(f"--out {p}: the directory {parent} does not exist")
-    if not os.access(parent, os.W_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ValueError(f"--out {p} is not writable")
-    return p
+def check_out(path: str | Path, force: bool = False, inputs: tuple[str | Path, ...] = ()) -> Path:
+    """A path the JSON can be written to, or a ValueError: checked before the evaluation runs
+    (``shear_env.checks.check_output``: not empty, not a folder, its folder exists and takes a
+    file, not one of ``inputs``, not an existing file unless ``force``)."""
+    return check_output(path, "--out", force=force, inputs=inputs)
 
 
 def check_policy(policy: LoadedPolicy, env_kwargs: dict[str, Any]) -> None:
@@ -171,6 +177,7 @@ def evaluate(
     for name, r in (("seeds", seeds), ("train seeds", train_seeds)):
         if not isinstance(r, range) or len(r) == 0 or r.step != 1 or r.start < 0:
             raise ValueError(f"{name} must be a non-empty range A:B with 0 <= A < B, got {r!r}")
+        check_seed_range(r, name)
     grid_step = check_grid_step(grid_step)
     policy = None
     if model is not None:
@@ -189,9 +196,12 @@ def evaluate(
     if max_episode_steps is None:
         max_episode_steps = env.get("max_episode_steps", MAX_EPISODE_STEPS)
     if isinstance(max_episode_steps, bool) or not (
-        isinstance(max_episode_steps, int | np.integer) and max_episode_steps >= 1
+        isinstance(max_episode_steps, int | np.integer) and 1 <= max_episode_steps <= MAX_STEPS
     ):
-        raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        raise ValueError(
+            f"max_episode_steps must be a positive integer <= {MAX_STEPS} "
+            f"(agents.policy_io.MAX_EPISODE_STEPS), got {max_episode_steps!r}"
+        )
     max_episode_steps = int(max_episode_steps)
     if policy is not None:
         check_policy(policy, env_kwargs)
@@ -370,6 +380,9 @@ def evaluate_v1(
     (default: the first 100 of ``seeds``) at each corner condition."""
     from shear_env import reference
 
+    for name, r in (("seeds", seeds), ("corner seeds", corner_seeds)):
+        if r is not None and len(r) > MAX_EPISODES:
+            raise ValueError(f"{name}: at most {MAX_EPISODES} seeds, got {len(r)}")
     policy = model if isinstance(model, LoadedPolicy) else load_policy(model)
     env = policy.env
     if env.get("id") != ENV_ID_V1:
@@ -460,10 +473,17 @@ def main(argv: list[str] | None = None) -> None:
         "model", help="NAME.safetensors (with NAME.json); an SB3 .zip needs --trust-pickle"
     )
     ap.add_argument(
-        "--seeds", default=f"{HELD_OUT_START}:{HELD_OUT_START + 100}", help="held-out seeds A:B"
+        "--seeds",
+        default=f"{HELD_OUT_START}:{HELD_OUT_START + 100}",
+        help=f"held-out seeds A:B (at most {MAX_EPISODES})",
     )
     ap.add_argument("--json", action="store_true", help="print the result as (strict) JSON")
-    ap.add_argument("--out", help="also write the JSON to this file (checked before the work)")
+    ap.add_argument(
+        "--out",
+        help="also write the JSON to this file (checked before the work: its folder must exist; "
+        "an existing file needs --force; never the model's own files)",
+    )
+    ap.add_argument("--force", action="store_true", help="overwrite an existing --out")
     ap.add_argument(
         "--train-seeds",
         default=f"{TRAIN_SEEDS.start}:{TRAIN_SEEDS.stop}",
@@ -486,10 +506,14 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     _cli.start_single_threaded()
     try:
-        seeds = parse_seeds(args.seeds)
-        train_seeds = parse_seeds(args.train_seeds)
+        seeds = parse_seeds(args.seeds, "--seeds")
+        train_seeds = parse_seeds(args.train_seeds, "--train-seeds")
+        corner_seeds = parse_seeds(args.corner_seeds, "--corner-seeds")
         grid_step = check_grid_step(args.grid_step)
-        out = check_out(args.out) if args.out else None
+        out = None
+        if args.out is not None:
+            inputs = (*model_inputs(args.model), V1_TUNED)
+            out = check_out(args.out, args.force, inputs)
         policy = load_policy(args.model, trust=args.trust_pickle)
         if seeds.start < HELD_OUT_START:
             warnings.warn(
@@ -498,7 +522,6 @@ def main(argv: list[str] | None = None) -> None:
                 stacklevel=1,
             )
         if policy.env.get("id") == ENV_ID_V1:
-            corner_seeds = parse_seeds(args.corner_seeds)
             result = evaluate_v1(policy, seeds, corners=args.corners, corner_seeds=corner_seeds)
             table = format_table_v1(result)
         else:
@@ -506,10 +529,19 @@ def main(argv: list[str] | None = None) -> None:
             table = format_table(result)
         text = dumps_strict(json_safe(result))
     except ValueError as e:
-        raise SystemExit(f"agents.evaluate: {e}") from None
-    if out is not None:
-        out.write_text(text + "\n")
+        _cli.usage_error("agents.evaluate", str(e))
     print(text if args.json else table)
+    if out is not None:
+        try:
+            atomic_write_text(out, text + "\n")
+        except OSError as e:
+            if not args.json:  # nothing computed is lost: the JSON goes to stdout instead
+                print(text)
+            _cli.usage_error(
+                "agents.evaluate",
+                f"cannot write --out {out}: {e.strerror or e}; the result JSON was printed above "
+                "instead",
+            )
 
 
 if __name__ == "__main__":

@@ -1,13 +1,14 @@
 """The figures of ``docs/rl.md``: learning curves, the agent's refresh ranges, density maps.
 
     python -m agents.plots agents/models/ppo_16x16.safetensors \\
-        agents/models/ppo_32x32.safetensors --out docs/figures
+        agents/models/ppo_32x32.safetensors --out docs/figures --force
 
 Each model ``M.safetensors`` is loaded with ``agents.load_policy`` (no code runs from the file;
 an SB3 ``.zip`` only with ``--trust-pickle``, which RUNS ITS PICKLES). Its ``M.json`` gives the
 env and, under ``train``, the validation learning curve and seeds; ``M.eval.json``
 (``agents.evaluate``'s result on the held-out seeds) the best constant range. Every model and
-sidecar is checked before any figure is drawn. It replays the first held-out seed with PPO, the
+sidecar is checked before any figure is drawn, and so is ``--out`` (existing figures are kept
+unless ``--force``). It replays the first held-out seed with PPO, the
 no-op and the schedule, and writes ``rl_learning_curves.png``, ``rl_actions_{Ly}x{Lx}.png`` and
 ``rl_density_{Ly}x{Lx}.png``.
 """
@@ -24,6 +25,13 @@ from agents import _cli
 from agents.baselines import noop, rollout, schedule
 from agents.evaluate import check_policy
 from agents.policy_io import LoadedPolicy, load_policy, loads_strict
+from core.ensemble.storage import atomic_path
+from shear_env.checks import (
+    MAX_EPISODES,
+    MAX_SEED,
+    check_output_dir,
+    refuse_existing,
+)
 from shear_env.plotting import density_map, draw_band, pyplot
 from shear_env.policies import ConstantRange
 
@@ -60,20 +68,57 @@ def load_model(path: Path, trust: bool = False) -> tuple[LoadedPolicy, dict, dic
         raise ValueError(f"{path}: the figures need {missing} (the model's env and train record)")
     if "ly" not in cfg["env_kwargs"] or "lx" not in cfg["env_kwargs"]:
         raise ValueError(f"{path}: its env kwargs {cfg['env_kwargs']} must record ly and lx")
+    _check_record(path, ev_path, cfg, ev)
     check_policy(pol, cfg["env_kwargs"])
     return pol, cfg, ev
+
+
+def _check_record(path: Path, ev_path: Path, cfg: dict, ev: dict) -> None:
+    """The numbers the figures replay with, from the model's ``train`` record and its
+    ``.eval.json``: seeds and counts in range (a file cannot make a figure run for ever)."""
+
+    def whole(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= MAX_SEED
+
+    vs = cfg["validation_seeds"]
+    if not (isinstance(vs, list) and len(vs) == 2 and all(map(whole, vs)) and vs[0] <= vs[1]):
+        raise ValueError(f"{path}: train.validation_seeds must be [first, last] seeds, got {vs!r}")
+    if vs[1] - vs[0] + 1 > MAX_EPISODES:
+        raise ValueError(f"{path}: train.validation_seeds {vs} hold more than {MAX_EPISODES}")
+    c = cfg["learning_curve"]
+    keys = ("timesteps", "mean_return", "sem")
+    if not (isinstance(c, dict) and all(isinstance(c.get(k), list) for k in keys)):
+        raise ValueError(f"{path}: train.learning_curve must hold the lists {list(keys)}")
+    seeds, bc = ev["seeds"], ev["best_constant_search"]
+    if not (isinstance(seeds, list) and seeds and whole(seeds[0])):
+        raise ValueError(f"{ev_path}: seeds must be [A, B] with A a seed, got {seeds!r}")
+    ab = [bc.get(k) for k in ("a", "b")] if isinstance(bc, dict) else [None]
+    if not all(isinstance(v, int | float) and 0 <= v <= 1 for v in ab) or ab[0] > ab[1]:
+        raise ValueError(f"{ev_path}: best_constant_search needs 0 <= a <= b <= 1, got {bc!r}")
 
 
 Loaded = tuple[LoadedPolicy, dict, dict]
 
 
 def save_figure(fig, path: Path, dpi: int = 110, tight: bool = True) -> Path:
-    """Lay ``fig`` out (``tight``: ``tight_layout``), write it to ``path`` and close it."""
+    """Lay ``fig`` out (``tight``: ``tight_layout``), write it to ``path`` (atomically: a
+    failed write keeps the previous file) and close it."""
     if tight:
         fig.tight_layout()
-    fig.savefig(path, dpi=dpi)
-    pyplot().close(fig)
+    try:
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=dpi, format=path.suffix.lstrip(".") or "png")
+    finally:
+        pyplot().close(fig)
     return path
+
+
+def figure_paths(models: list[Loaded], out: Path) -> list[Path]:
+    """The files ``main`` writes into ``out`` for ``models``."""
+    sizes = [_size(cfg) for _, cfg, _ in models]
+    return [out / "rl_learning_curves.png"] + [
+        out / f"rl_{kind}_{size}.png" for size in sizes for kind in ("actions", "density")
+    ]
 
 
 def learning_curves(models: list[Loaded], out: Path) -> Path:
@@ -192,20 +237,26 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "models", nargs="+", type=Path, help="M.safetensors with M.json and M.eval.json beside"
     )
-    ap.add_argument("--out", type=Path, default=Path("docs/figures"))
+    ap.add_argument(
+        "--out", type=Path, default=Path("docs/figures"), help="the folder of the figures"
+    )
+    ap.add_argument("--force", action="store_true", help="overwrite existing figures")
     _cli.add_trust_pickle(ap)
     args = ap.parse_args(argv)
     _cli.start_single_threaded()
     try:
-        if args.out.exists() and not args.out.is_dir():
-            raise ValueError(f"--out {args.out} exists and is not a directory")
+        check_output_dir(args.out, "--out")
         models = [load_model(m, args.trust_pickle) for m in args.models]
+        refuse_existing(figure_paths(models, args.out), args.force)
     except ValueError as e:
-        raise SystemExit(f"agents.plots: {e}") from None
-    args.out.mkdir(parents=True, exist_ok=True)
-    paths = [learning_curves(models, args.out)]
-    for m in models:
-        paths += behaviour(m, args.out)
+        _cli.usage_error("agents.plots", str(e))
+    try:
+        args.out.mkdir(parents=True, exist_ok=True)
+        paths = [learning_curves(models, args.out)]
+        for m in models:
+            paths += behaviour(m, args.out)
+    except OSError as e:
+        _cli.usage_error("agents.plots", f"cannot write into --out {args.out}: {e}")
     for p in paths:
         print(p)
 

@@ -1,7 +1,7 @@
 """The ``ShearBand-v1`` figures of ``docs/rl.md``: learning curves, and the strategy PPO found.
 
     python -m agents.plots_v1 agents/models/ShearBand-v1_16x16.safetensors \\
-        agents/models/ShearBand-v1_32x32.safetensors --out docs/figures
+        agents/models/ShearBand-v1_32x32.safetensors --out docs/figures --force
 
 Writes ``rl_v1_learning_curves.png`` (each model's normalised return on its fixed evaluation
 seeds against env steps and against training wall time, with greedy's level),
@@ -20,7 +20,9 @@ import numpy as np
 
 import agents
 from agents import _cli
+from agents.evaluate import parse_seeds
 from agents.plots import save_figure
+from shear_env.checks import check_output_dir, refuse_existing
 from shear_env.plotting import pyplot
 
 NAMES = ("ppo", "greedy", "planner")
@@ -64,6 +66,26 @@ def run_curve(run: Path) -> tuple[str, list[dict[str, float]]]:
             {k: float(v) for k, v in r.items() if v not in ("", None)} for r in csv.DictReader(fh)
         ]
     return run.name.split("__")[1], rows
+
+
+def _check_record(path: Path, train: Any) -> None:
+    """What the figures read from a model's ``train`` record (ValueError naming it)."""
+
+    def number(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool)
+
+    keys = ("env_steps", "train_s", "normalised_return")
+    if not isinstance(train, dict):
+        raise ValueError(f"{path}: no train record (learning curve, evaluation seeds)")
+    c, g, seeds = (train.get(k) for k in ("learning_curve", "eval_greedy_normalised_return",
+                                          "eval_seeds"))  # fmt: skip
+    if not (isinstance(c, list) and all(isinstance(r, dict) and all(number(r.get(k))
+            for k in keys) for r in c)):  # fmt: skip
+        raise ValueError(f"{path}: train.learning_curve must be rows of {list(keys)}")
+    if not number(g):
+        raise ValueError(f"{path}: train.eval_greedy_normalised_return must be a number")
+    if not (isinstance(seeds, list) and len(seeds) == 2):
+        raise ValueError(f"{path}: train.eval_seeds must be [A, B], got {seeds!r}")
 
 
 def learning_curves(models: list[Path], out: Path, runs: list[Path] = ()) -> Path:
@@ -215,6 +237,7 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("models", nargs="+", help="NAME.safetensors of ShearBand-v1 models")
     ap.add_argument("--out", default="docs/figures", help="folder for the PNGs")
+    ap.add_argument("--force", action="store_true", help="overwrite existing figures")
     ap.add_argument("--seeds", default="100000:100200", help="held-out seeds A:B")
     ap.add_argument(
         "--runs",
@@ -235,16 +258,33 @@ def main(argv: list[str] | None = None) -> None:
         ref = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "reference_v1.json"
         print(table(Path(args.table), evals, ref))
         return
-    a, b = (int(x) for x in args.seeds.split(":"))
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     paths = [Path(m) for m in args.models]
-    print(learning_curves(paths, out, [Path(r) for r in args.runs]))
-    for m in paths:
-        pol = agents.load_policy(m)
-        rep = replay(pol, list(range(a, b)))
-        print(choices(pol, rep, out))
-        print(episode(pol, rep, out))
+    try:
+        seeds = parse_seeds(args.seeds, "--seeds")
+        check_output_dir(out, "--out")
+        models = [agents.load_policy(m) for m in paths]
+        for m, pol in zip(paths, models, strict=True):
+            if pol.env.get("id") != "ShearBand-v1" or pol.kind != "cleanrl_ppo":
+                raise ValueError(f"{m}: not a ShearBand-v1 model of agents.ppo ({pol.kind})")
+            if not {"ly", "lx"} <= set(pol.env.get("kwargs", {})):
+                raise ValueError(f"{m}: its env kwargs must record ly and lx")
+            _check_record(m, pol.meta.get("train"))
+        sizes = [f"{p.env['kwargs']['ly']}x{p.env['kwargs']['lx']}" for p in models]
+        figures = [out / "rl_v1_learning_curves.png"]
+        figures += [out / f"rl_v1_{k}_{s}.png" for s in sizes for k in ("choices", "episode")]
+        refuse_existing(figures, args.force)
+    except ValueError as e:
+        _cli.usage_error("agents.plots_v1", str(e))
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        print(learning_curves(paths, out, [Path(r) for r in args.runs]))
+        for pol in models:
+            rep = replay(pol, list(seeds))
+            print(choices(pol, rep, out))
+            print(episode(pol, rep, out))
+    except OSError as e:
+        _cli.usage_error("agents.plots_v1", f"cannot write into --out {out}: {e}")
 
 
 if __name__ == "__main__":

@@ -20,7 +20,19 @@ env) against the hash in the weights' header, the tensor names, shapes and dtype
 module rebuilt from ``kind`` + ``kwargs`` + spaces (first on torch's ``meta`` device, so a
 file cannot make it allocate more than ``MAX_PARAMETERS`` parameters), and that every value is
 finite. Any failure is a ``ValueError`` naming the file and what is wrong. The module is
-rebuilt by a function of ``KINDS``, a fixed registry: nothing a file says is imported.
+rebuilt by a function of ``KINDS``, a fixed registry: nothing a file says is imported; its
+tensors are then allocated empty and filled from the file (the initialisers never run).
+
+The counts a file sets are capped as its size is, so that no file makes a command run for
+ever: ``env.max_episode_steps`` and ShearBand-v1's ``env.kwargs.budget`` at
+``MAX_EPISODE_STEPS``; an ``sb3_actor_critic`` model's ``hyperparams`` (what ``export`` gives
+PPO) pass ``SB3_HYPERPARAM_CHECKS``, the checks of ``agents.train`` (``n_steps`` up to
+``MAX_N_STEPS``, ``gamma`` in (0, 1], ...). Strict JSON (``loads_strict``) refuses ``NaN``,
+``Infinity``, numbers beyond a double (``1e400``) and duplicate keys, naming the key path
+(``not strict JSON at policy.kwargs.log_std_init: ...``). ``LoadedPolicy.predict`` refuses an
+observation of the wrong shape, not real numbers, or outside its Box (``NaN``, ``inf``, out of
+bounds), naming the entry (``observation['state']``); ``load_policy`` refuses a device this
+machine does not have.
 
 Stable-Baselines3's own ``.zip`` files are pickles: loading one runs whatever code its
 ``:serialized:`` entries name. ``load_policy(..., trust=True)`` (``--trust-pickle`` on the
@@ -30,7 +42,10 @@ command lines) loads them through SB3's ``PPO.load`` for files you trust; the co
     python -m agents.policy_io import IN.zip NAME --trust-pickle   # runs IN.zip's pickles
     python -m agents.policy_io check NAME.safetensors              # validate, print a summary
 
-convert between the two.
+convert between the two. Their outputs are checked before the work (``shear_env.checks``): an
+existing file is kept unless ``--force``, an input (the model, ``IN.json``) never is, and a
+folder that takes no file is one line ``agents.policy_io export: error: cannot write OUT.zip:
+...`` with exit status 2; the zip is written atomically (a failed write keeps the old file).
 """
 
 from __future__ import annotations
@@ -45,7 +60,6 @@ import os
 import platform
 import shlex
 import sys
-import tempfile
 from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
@@ -54,6 +68,8 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch import nn
+
+from core.ensemble.storage import atomic_write_bytes
 
 FORMAT = "shearband-policy"
 FORMAT_VERSION = 1
@@ -74,6 +90,16 @@ MAX_JSON_BYTES = 16 << 20
 MAX_WEIGHTS_BYTES = 512 << 20
 MAX_PARAMETERS = 50_000_000
 MAX_OBS_ELEMENTS = 1 << 22
+# The counts a model file sets are capped as its size is, so that no file can make a command
+# that uses them (agents.evaluate, policy_io export) run for ever or allocate without bound:
+# steps per episode (env.max_episode_steps, ShearBand-v1's env.kwargs.budget) ...
+MAX_EPISODE_STEPS = 100_000
+# ... and the counts of the PPO hyperparameters (also agents.train's caps).
+MAX_N_STEPS = 1 << 20
+MAX_BATCH_SIZE = 1 << 24
+MAX_N_EPOCHS = 10_000
+MAX_N_ENVS = 4096
+MAX_TIMESTEPS = 1 << 40
 DTYPES = ("float16", "float32", "float64", "int8", "int16", "int32", "int64", "uint8", "bool")
 SPEC_KEYS = ("format", "format_version", "policy", "observation_space", "action_space", "env")
 REQUIRED_KEYS = (*SPEC_KEYS, "weights_sha256")
@@ -92,32 +118,91 @@ ZIP_REFUSED = (
 # Strict JSON.
 
 
-def _reject_constant(name: str) -> Any:
-    raise ValueError(f"{name} is not strict JSON (use null for a missing number)")
+class _Refused:
+    """A value strict JSON refuses, left in place by the parser so that ``_first_refused``
+    can name the field it was found at."""
+
+    __slots__ = ("why",)
+
+    def __init__(self, why: str) -> None:
+        self.why = why
 
 
-def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+def _reject_constant(name: str) -> _Refused:
+    return _Refused(f"{name} (numbers must be finite; use null for a missing number)")
+
+
+def _no_duplicates(pairs: list[tuple[str, Any]]) -> dict[str, Any] | _Refused:
     out: dict[str, Any] = {}
     for k, v in pairs:
         if k in out:
-            raise ValueError(f"duplicate key {k!r}")
+            return _Refused(f"duplicate key {k!r}")
         out[k] = v
     return out
 
 
+def _big_int(text: str) -> int | _Refused:
+    try:
+        return int(text)
+    except ValueError:  # beyond Python's digit limit for int(str)
+        return _Refused(
+            f"an integer of {len(text)} digits (at most {sys.get_int_max_str_digits()})"
+        )
+
+
+def key_path(path: tuple) -> str:
+    """``("a", "b", 1)`` -> ``"a.b[1]"``: where a value sits in a JSON document."""
+    out = ""
+    for k in path:
+        if isinstance(k, int):
+            out += f"[{k}]"
+        else:
+            out += ("." if out else "") + (k if k.isidentifier() else repr(k))
+    return out or "the top level"
+
+
+def _first_refused(doc: Any) -> tuple[str, str] | None:
+    """``(key path, why)`` of the first value strict JSON refuses, in document order: a
+    ``_Refused`` marker or a float that overflowed to infinity (``1e400``)."""
+    stack: list[tuple[tuple, Any]] = [((), doc)]
+    while stack:
+        path, v = stack.pop()
+        if isinstance(v, _Refused):
+            return key_path(path), v.why
+        if isinstance(v, float) and not math.isfinite(v):
+            return key_path(path), (
+                f"a number beyond the range of a double (it reads as {v}); numbers must be finite"
+            )
+        if isinstance(v, dict):
+            stack.extend(((*path, k), x) for k, x in reversed(v.items()))
+        elif isinstance(v, list):
+            stack.extend(((*path, i), x) for i, x in reversed(list(enumerate(v))))
+    return None
+
+
 def loads_strict(text: str | bytes) -> Any:
-    """``json.loads`` of UTF-8 text that refuses ``NaN``/``Infinity`` and duplicate keys
-    (ValueError)."""
+    """``json.loads`` of UTF-8 text that refuses ``NaN``/``Infinity``, numbers beyond the
+    range of a double (``1e400``) and duplicate keys: a ValueError naming the field's key path
+    (``not strict JSON at policy.kwargs.log_std_init: ...``)."""
     try:
         if isinstance(text, bytes | bytearray):
             text = bytes(text).decode("utf-8")
-        return json.loads(text, parse_constant=_reject_constant, object_pairs_hook=_no_duplicates)
+        doc = json.loads(
+            text,
+            parse_constant=_reject_constant,
+            parse_int=_big_int,
+            object_pairs_hook=_no_duplicates,
+        )
     except RecursionError:
         raise ValueError("JSON nested too deeply") from None
     except UnicodeDecodeError as e:
         raise ValueError(f"not UTF-8 text: {e}") from None
     except json.JSONDecodeError as e:
         raise ValueError(f"not valid JSON: {e}") from None
+    bad = _first_refused(doc)
+    if bad is not None:
+        raise ValueError(f"not strict JSON at {bad[0]}: {bad[1]}")
+    return doc
 
 
 def dumps_strict(obj: Any, indent: int | None = 1) -> str:
@@ -329,6 +414,11 @@ def space_from_json(d: Any, where: str = "space", nested: bool = False) -> gym.S
 # The model JSON.
 
 
+def _check_count(v: Any, where: str, cap: int, what: str = "a positive integer") -> None:
+    if not (_is_int(v) and 1 <= v <= cap):
+        raise ValueError(f"{where} must be {what} <= {cap}, got {v!r}")
+
+
 def _check_env(env: Any, where: str) -> None:
     _exact_keys(env, ("id", "kwargs"), where, optional=("max_episode_steps",))
     if not isinstance(env["id"], str) or not env["id"]:
@@ -336,8 +426,71 @@ def _check_env(env: Any, where: str) -> None:
     if not isinstance(env["kwargs"], dict):
         raise ValueError(f"{where}.kwargs must be an object of the env's keyword arguments")
     steps = env.get("max_episode_steps")
-    if steps is not None and not (_is_int(steps) and steps >= 1):
-        raise ValueError(f"{where}.max_episode_steps must be a positive integer, got {steps!r}")
+    if steps is not None:
+        _check_count(steps, f"{where}.max_episode_steps", MAX_EPISODE_STEPS)
+    budget = env["kwargs"].get("budget")
+    if budget is not None:  # ShearBand-v1's steps per episode
+        _check_count(budget, f"{where}.kwargs.budget", MAX_EPISODE_STEPS)
+
+
+def _real(v: Any) -> bool:
+    return _is_number(v) and math.isfinite(v)
+
+
+def _schedule_ok(v: Any, ok: Callable[[float], bool]) -> bool:
+    """A value or an RL Zoo schedule ``lin_X`` whose ``X`` passes ``ok``."""
+    if isinstance(v, str) and v.startswith("lin_"):
+        try:
+            x = float(v[4:])
+        except ValueError:
+            return False
+        return math.isfinite(x) and ok(x)
+    return _real(v) and ok(v)
+
+
+def _count(cap: int, low: int = 1) -> tuple[Callable[[Any], bool], str]:
+    what = f"a positive integer <= {cap}" if low == 1 else f"an integer >= {low} and <= {cap}"
+    return (lambda v: _is_int(v) and low <= v <= cap), what
+
+
+# Stable-Baselines3's PPO hyperparameters (and agents.train's own counts) as a model records
+# them: key -> (check, what is allowed). agents.train checks its hyperparameters with these,
+# and a model file's ``hyperparams`` (sb3_actor_critic models: ``policy_io export`` copies them
+# into PPO) are checked with them when it is loaded.
+SB3_HYPERPARAM_CHECKS: dict[str, tuple[Callable[[Any], bool], str]] = {
+    "n_timesteps": _count(MAX_TIMESTEPS),
+    "n_envs": (lambda v: _is_int(v) and 1 <= v <= MAX_N_ENVS, f"an integer in 1 ... {MAX_N_ENVS}"),
+    "max_episode_steps": (
+        lambda v: v is None or (_is_int(v) and 1 <= v <= MAX_EPISODE_STEPS),
+        f"null or an integer in 1 ... {MAX_EPISODE_STEPS}",
+    ),
+    "learning_rate": (lambda v: _schedule_ok(v, lambda x: x > 0), "a number > 0 or lin_X, X > 0"),
+    "n_steps": _count(MAX_N_STEPS),
+    "batch_size": _count(MAX_BATCH_SIZE, 2),
+    "n_epochs": _count(MAX_N_EPOCHS),
+    "gamma": (lambda v: _real(v) and 0 < v <= 1, "a number in (0, 1]"),
+    "gae_lambda": (lambda v: _real(v) and 0 <= v <= 1, "a number in [0, 1]"),
+    "clip_range": (lambda v: _schedule_ok(v, lambda x: x > 0), "a number > 0 or lin_X, X > 0"),
+    "clip_range_vf": (
+        lambda v: v is None or _schedule_ok(v, lambda x: x > 0),
+        "null, a number > 0 or lin_X with X > 0",
+    ),
+    "normalize_advantage": (lambda v: isinstance(v, bool), "true or false"),
+    "ent_coef": (lambda v: _real(v) and v >= 0, "a number >= 0"),
+    "vf_coef": (lambda v: _real(v) and v >= 0, "a number >= 0"),
+    "max_grad_norm": (lambda v: _real(v) and v > 0, "a number > 0"),
+    "target_kl": (lambda v: v is None or (_real(v) and v > 0), "null or a number > 0"),
+}
+
+
+def check_sb3_hyperparams(hp: Any, where: str = "hyperparams") -> None:
+    """The keys of ``hp`` that ``SB3_HYPERPARAM_CHECKS`` knows hold allowed values (a
+    ValueError naming the key, the value and what is allowed); other keys are provenance."""
+    if not isinstance(hp, dict):
+        raise ValueError(f"'{where}' must be an object")
+    for key, (ok, what) in SB3_HYPERPARAM_CHECKS.items():
+        if key in hp and not ok(hp[key]):
+            raise ValueError(f"{where}.{key} must be {what}, got {hp[key]!r}")
 
 
 def validate_doc(doc: Any) -> dict[str, Any]:
@@ -366,6 +519,8 @@ def validate_doc(doc: Any) -> dict[str, Any]:
         raise ValueError("'command' must be a string or null")
     if "hyperparams" in doc and not isinstance(doc["hyperparams"], dict):
         raise ValueError("'hyperparams' must be an object")
+    if pol["kind"] == "sb3_actor_critic" and "hyperparams" in doc:
+        check_sb3_hyperparams(doc["hyperparams"])
     return doc
 
 
@@ -502,8 +657,18 @@ def _check_tensors(tensors: Mapping[str, torch.Tensor], spec: dict[str, tuple], 
 # The loaded policy.
 
 
+def _bounds_text(space: gym.spaces.Box) -> str:
+    lo, hi = space.low.ravel(), space.high.ravel()
+    if lo.size and np.all(lo == lo[0]) and np.all(hi == hi[0]):
+        return f"[{lo[0].item()}, {hi[0].item()}]"
+    return "[low, high] of the space"
+
+
 def _check_obs(obs: Any, space: gym.Space, where: str = "observation") -> int | None:
-    """The batch size of ``obs`` (``None`` for a single observation), or a ValueError."""
+    """The batch size of ``obs`` (``None`` for a single observation), or a ValueError naming
+    the observation (``observation['state']`` for a Dict entry) and what is allowed: the
+    space's shape (or a batch of it), real numbers, and for a Box finite values within its
+    bounds."""
     if isinstance(space, gym.spaces.Dict):
         if not isinstance(obs, Mapping) or set(obs) != set(space.spaces):
             raise ValueError(f"{where} must be a dict with the keys {sorted(space.spaces)}")
@@ -514,10 +679,37 @@ def _check_obs(obs: Any, space: gym.Space, where: str = "observation") -> int | 
     shape = np.shape(obs)
     want = space.shape
     if shape == want:
-        return None
-    if len(shape) == len(want) + 1 and shape[1:] == want:
-        return shape[0]
-    raise ValueError(f"{where} has shape {shape}; the policy needs {want} or a batch (n, *{want})")
+        batch = None
+    elif len(shape) == len(want) + 1 and shape[1:] == want:
+        batch = shape[0]
+    else:
+        raise ValueError(
+            f"{where} has shape {shape}; the policy needs {want} or a batch (n, *{want})"
+        )
+    if isinstance(space, gym.spaces.Box):
+        try:
+            arr = np.asarray(obs)
+        except (TypeError, ValueError, RuntimeError):
+            arr = np.asarray(None)
+        allowed = f"finite numbers in {_bounds_text(space)} ({space})"
+        if arr.dtype.kind not in "biuf":
+            raise ValueError(f"{where} must be real numbers, {allowed}; got dtype {arr.dtype}")
+        if arr.dtype.kind == "f":
+            finite = np.isfinite(arr)
+            if not finite.all():
+                i = np.unravel_index(int(np.argmin(finite)), arr.shape)
+                v = "NaN" if math.isnan(arr[i]) else arr[i].item()
+                raise ValueError(
+                    f"{where} must be {allowed}; found {v} at index {tuple(map(int, i))}"
+                )
+        inside = (arr >= space.low) & (arr <= space.high)
+        if not inside.all():
+            i = np.unravel_index(int(np.argmin(inside)), arr.shape)
+            raise ValueError(
+                f"{where} must be {allowed}; found {arr[i].item()} outside it at index "
+                f"{tuple(map(int, i))}"
+            )
+    return batch
 
 
 class LoadedPolicy:
@@ -568,26 +760,62 @@ class LoadedPolicy:
         return f"LoadedPolicy({self.kind!r}, {str(self.path)!r})"
 
 
+def check_device(device: Any) -> torch.device:
+    """``device`` as a ``torch.device`` this machine has (``cpu``, an existing ``cuda:N``,
+    ``mps`` where available), else a ValueError saying what is available."""
+    try:
+        d = torch.device(device)
+    except (RuntimeError, TypeError, ValueError):
+        raise ValueError(
+            f"device must be a torch device such as 'cpu' or 'cuda:0', got {device!r}"
+        ) from None
+    if d.type == "cpu":
+        return d
+    if d.type == "cuda":
+        n = torch.cuda.device_count() if torch.cuda.is_available() else 0
+        if n == 0:
+            raise ValueError(
+                f"device {device!r}: no CUDA device here (this torch "
+                f"{'has no CUDA support' if not torch.backends.cuda.is_built() else 'sees none'}"
+                "); use device='cpu'"
+            )
+        if d.index is not None and not 0 <= d.index < n:
+            raise ValueError(
+                f"device {device!r}: this machine has {n} CUDA device(s), 'cuda:0' ... "
+                f"'cuda:{n - 1}'; or use 'cpu'"
+            )
+        return d
+    if d.type == "mps" and torch.backends.mps.is_available():
+        return d
+    raise ValueError(
+        f"device must be 'cpu' or an available accelerator ('cuda', 'cuda:N', 'mps'), "
+        f"got {device!r}"
+    )
+
+
 def load_policy(
     path: str | Path, *, device: str | torch.device = "cpu", trust: bool = False
 ) -> LoadedPolicy:
     """Load a model without running any code from it (see the module docstring).
 
     Args:
-        path: ``NAME.safetensors`` (or ``NAME.json``); a ``.zip`` only with ``trust=True``.
-        device: torch device for the module.
+        path: ``NAME.safetensors`` (or ``NAME.json``, or the stem ``NAME``); a ``.zip`` only
+            with ``trust=True``.
+        device: torch device for the module (``cpu``, or an accelerator this machine has).
         trust: allow an SB3 ``.zip``: it is loaded with SB3's ``PPO.load``, which UNPICKLES
             the file and so RUNS ANY CODE IT CONTAINS. Only for files you made or trust.
 
     Raises:
-        ValueError: the file is missing, malformed, inconsistent or does not match the
-            rebuilt policy; a ``.zip`` without ``trust=True``.
+        ValueError: no path; the file is missing, malformed, inconsistent or does not match
+            the rebuilt policy; a ``.zip`` without ``trust=True``; a device this machine does
+            not have.
     """
+    if not isinstance(path, str | os.PathLike) or not str(path) or Path(path).name in ("", ".."):
+        raise ValueError(
+            f"a model path is needed (NAME.safetensors, NAME.json or the stem NAME), got {path!r}"
+        )
     p = Path(path)
-    try:
-        device = torch.device(device)
-    except (RuntimeError, TypeError) as e:
-        raise ValueError(f"device must be a torch device such as 'cpu', got {device!r}") from e
+    device = check_device(device)
     if p.suffix == ".zip":
         if not trust:
             raise ValueError(f"{p} {ZIP_REFUSED}")
@@ -602,8 +830,20 @@ def load_policy(
 
 
 def _load_files(st_path: Path, json_path: Path, device: torch.device) -> LoadedPolicy:
-    doc = read_model_json(json_path)
+    text = _read_bytes(json_path, MAX_JSON_BYTES, "model JSON")
     data = _read_bytes(st_path, MAX_WEIGHTS_BYTES, "weights file")
+    return _load_bytes(data, text, st_path, json_path, device)
+
+
+def _load_bytes(
+    data: bytes, text: bytes, st_path: Path, json_path: Path, device: torch.device
+) -> LoadedPolicy:
+    """What ``load_policy`` does with the two files' bytes (``data``: the weights, ``text``:
+    the JSON), every ValueError naming one of the two paths."""
+    try:
+        doc = validate_doc(loads_strict(text))
+    except ValueError as e:
+        raise ValueError(f"{json_path}: {e}") from None
     if _sha256(data) != doc["weights_sha256"]:
         raise ValueError(
             f"{st_path}: its SHA-256 is not the 'weights_sha256' of {json_path.name}: the "
@@ -643,13 +883,16 @@ def _module_from(doc: dict[str, Any], tensors: Mapping[str, torch.Tensor], where
         skeleton = _build(kind, kwargs, obs, act, meta=True)
     except (ValueError, NotImplementedError):  # kwargs, or an op the meta device lacks
         skeleton = None  # the CPU build below raises the real error, if any
+    module = None
     if skeleton is not None:
         names, spec = _stored_spec(skeleton)
         n = sum(math.prod(shape) for shape, _ in spec.values())
         if n > MAX_PARAMETERS:
             raise ValueError(f"{where}: the policy would have {n} parameters (> {MAX_PARAMETERS})")
         _check_tensors(tensors, spec, where)
-    module = _build(kind, kwargs, obs, act, meta=False)
+        module = _materialise(skeleton)
+    if module is None:  # built on the CPU, its initialisers run (then overwritten)
+        module = _build(kind, kwargs, obs, act, meta=False)
     names, spec = _stored_spec(module)
     _check_tensors(tensors, spec, where)
     try:
@@ -660,22 +903,37 @@ def _module_from(doc: dict[str, Any], tensors: Mapping[str, torch.Tensor], where
     return module
 
 
+def _materialise(skeleton: nn.Module) -> nn.Module | None:
+    """The meta-device ``skeleton`` with empty CPU tensors, ready for ``load_state_dict``: the
+    file's tensors replace every one, so the initialisers (an orthogonal one is a QR per layer,
+    most of a load) need not run. ``None`` when a tensor of the module lies outside its
+    ``state_dict`` (a non-persistent buffer, a plain tensor attribute): it would stay empty,
+    so such a module is built on the CPU instead. Optimizers the module holds (SB3's policy
+    has one) are given the new parameters."""
+    for m in skeleton.modules():
+        if m._non_persistent_buffers_set or any(
+            isinstance(v, torch.Tensor) for v in vars(m).values()
+        ):
+            return None
+    old = {id(p): name for name, p in skeleton.named_parameters(remove_duplicate=False)}
+    optimizers = [
+        v
+        for m in skeleton.modules()
+        for v in vars(m).values()
+        if isinstance(v, torch.optim.Optimizer)
+    ]
+    module = skeleton.to_empty(device="cpu")
+    new = dict(module.named_parameters(remove_duplicate=False))
+    for opt in optimizers:
+        if opt.state:
+            return None
+        for group in opt.param_groups:
+            group["params"] = [new[old[id(p)]] for p in group["params"]]
+    return module
+
+
 # ---------------------------------------------------------------------------------------------
 # Saving.
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def _check_relative_paths(obj: Any, where: str) -> None:
@@ -739,8 +997,8 @@ def _write_model(stem: Path, tensors: dict[str, torch.Tensor], doc: dict[str, An
     doc = {**doc, "weights_sha256": _sha256(data)}
     text = dumps_strict(doc) + "\n"
     st_path.parent.mkdir(parents=True, exist_ok=True)
-    _atomic_write(st_path, data)
-    _atomic_write(json_path, text.encode())
+    atomic_write_bytes(st_path, data)
+    atomic_write_bytes(json_path, text.encode())
     return st_path
 
 
@@ -1045,26 +1303,45 @@ class _SpacesEnv(gym.Env):
         return self.observation_space.sample(), 0.0, True, False, {}
 
 
-def export_sb3_zip(src: str | Path, out: str | Path) -> Path:
+def model_inputs(src: str | Path) -> list[Path]:
+    """The files a command reads for the model ``src`` (its two files, or a zip and the
+    ``IN.json`` / ``config.yaml`` beside it): outputs may never be one of them."""
+    p = Path(src)
+    if p.suffix == ".zip":
+        return [p, p.with_suffix(".json"), p.parent / "config.yaml"]
+    return list(model_paths(p))
+
+
+def export_sb3_zip(src: str | Path, out: str | Path, *, force: bool = False) -> Path:
     """Write an ``sb3_actor_critic`` model as a native SB3 ``PPO`` zip (``PPO.load`` reads it;
-    its PPO hyperparameters come from the model's ``hyperparams`` where PPO takes them)."""
+    its PPO hyperparameters come from the model's ``hyperparams`` where PPO takes them).
+
+    ``out`` is checked before the model is loaded: an existing file is kept unless ``force``,
+    the model's own files never are, and a folder that cannot take the file is a ValueError.
+    The zip is written to a temporary file beside ``out`` and renamed over it: a failed write
+    keeps the previous file."""
     import warnings
 
     from stable_baselines3 import PPO
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    pol = load_policy(src)
-    if pol.kind != "sb3_actor_critic":
-        raise ValueError(f"only sb3_actor_critic models export to SB3 zips, {src} is {pol.kind!r}")
+    from core.ensemble.storage import atomic_path
+    from shear_env.checks import check_output
+
     out = Path(out)
     if out.suffix != ".zip":
         raise ValueError(f"the export must be a .zip path, got {out}")
+    check_output(out, "", force=force, inputs=model_inputs(src), create_parent=True)
+    pol = load_policy(src)
+    if pol.kind != "sb3_actor_critic":
+        raise ValueError(f"only sb3_actor_critic models export to SB3 zips, {src} is {pol.kind!r}")
     kwargs = pol.meta["policy"]["kwargs"]
     hp = {k: v for k, v in pol.meta.get("hyperparams", {}).items() if k in _PPO_SCALARS}
+    n_steps = hp.pop("n_steps", None)
     env = DummyVecEnv([lambda: _SpacesEnv(pol.observation_space, pol.action_space)])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        try:
+        try:  # a rollout buffer of 2 steps: SB3 never saves it, the zip records n_steps
             model = PPO(
                 "MultiInputPolicy"
                 if isinstance(pol.observation_space, gym.spaces.Dict)
@@ -1072,13 +1349,21 @@ def export_sb3_zip(src: str | Path, out: str | Path) -> Path:
                 env,
                 policy_kwargs=sb3_policy_kwargs(kwargs),
                 device="cpu",
+                n_steps=2,
                 **hp,
             )
-        except (TypeError, AssertionError) as e:
+        except (TypeError, AssertionError, ValueError) as e:
             raise ValueError(f"{src}: cannot build SB3's PPO from its hyperparams: {e}") from None
+    if n_steps is not None:
+        model.n_steps = n_steps
     model.policy.load_state_dict(pol.module.state_dict())
-    out.parent.mkdir(parents=True, exist_ok=True)
-    model.save(out)
+    try:
+        with atomic_path(out) as tmp:
+            model.save(tmp)
+    except OSError as e:
+        raise ValueError(f"cannot write {out}: {e.strerror or e}") from None
+    except RecursionError:  # SB3's save retries a vanished folder by creating it, for ever
+        raise ValueError(f"cannot write {out}: its folder {out.parent} vanished") from None
     return out
 
 
@@ -1097,16 +1382,26 @@ _PPO_SCALARS = (
 )
 
 
-def import_sb3_zip(src: str | Path, stem: str | Path, *, trust: bool = False) -> Path:
+def import_sb3_zip(
+    src: str | Path, stem: str | Path, *, trust: bool = False, force: bool = False
+) -> Path:
     """Convert an SB3 ``PPO`` zip to ``stem.safetensors`` + ``stem.json``. This LOADS THE ZIP
     WITH ``PPO.load``, RUNNING ITS PICKLES: ``trust=True`` is required. Its env and training
-    record come from ``IN.json`` (v0 or v1) or the run's ``config.yaml`` beside it."""
+    record come from ``IN.json`` (v0 or v1) or the run's ``config.yaml`` beside it. Existing
+    outputs are kept unless ``force``; an output that is one of those inputs never is
+    (checked before the zip is read)."""
+    from shear_env.checks import check_output
+
     src = Path(src)
     if not trust:
         raise ValueError(f"{src} {ZIP_REFUSED}")
     from stable_baselines3 import PPO
 
-    meta = _meta_beside_zip(src)  # read first: stem.json may be the same file
+    if not src.is_file():
+        raise ValueError(f"{src}: no such model zip")
+    for path in model_paths(stem):
+        check_output(path, "", force=force, inputs=model_inputs(src), create_parent=True)
+    meta = _meta_beside_zip(src)
     if meta.get("format") == FORMAT:
         meta = {k: v for k, v in meta.items() if k in META_KEYS}
     if "env" not in meta:
@@ -1118,27 +1413,33 @@ def import_sb3_zip(src: str | Path, stem: str | Path, *, trust: bool = False) ->
         )
     model = PPO.load(str(src), device="cpu")
     kwargs = sb3_kwargs_from_policy_kwargs(model.policy_kwargs)
-    return save_policy(
-        stem,
-        model.policy.state_dict(),
-        "sb3_actor_critic",
-        kwargs,
-        model.observation_space,
-        model.action_space,
-        meta,
-    )
+    try:
+        return save_policy(
+            stem,
+            model.policy.state_dict(),
+            "sb3_actor_critic",
+            kwargs,
+            model.observation_space,
+            model.action_space,
+            meta,
+        )
+    except OSError as e:
+        raise ValueError(f"cannot write {stem}.safetensors / .json: {e}") from None
 
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(
+        prog="python -m agents.policy_io",
         description="Model files: export to / import from Stable-Baselines3 zips, check.",
         epilog="A NAME.safetensors + NAME.json model never runs code when loaded. An SB3 .zip is "
-        "a pickle: reading it (import, --trust-pickle) RUNS ANY CODE IT CONTAINS.",
+        "a pickle: reading it (import, --trust-pickle) RUNS ANY CODE IT CONTAINS. Outputs are "
+        "checked before the work: an existing file is kept unless --force, an input never is.",
     )
     sub = ap.add_subparsers(dest="cmd", required=True)
     ex = sub.add_parser("export", help="write an sb3_actor_critic model as an SB3 PPO zip")
     ex.add_argument("model", help="NAME.safetensors")
     ex.add_argument("out", help="OUT.zip")
+    ex.add_argument("--force", action="store_true", help="overwrite an existing OUT.zip")
     im = sub.add_parser("import", help="convert an SB3 PPO zip (RUNS ITS PICKLES)")
     im.add_argument("zip", help="IN.zip, with IN.json or config.yaml beside it")
     im.add_argument("name", help="the stem NAME of NAME.safetensors + NAME.json")
@@ -1147,14 +1448,19 @@ def main(argv: list[str] | None = None) -> None:
         action="store_true",
         help="required: loading the zip unpickles it, which runs any code it contains",
     )
+    im.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite an existing NAME.safetensors / NAME.json (never IN.json itself)",
+    )
     ck = sub.add_parser("check", help="validate a model and print a summary")
     ck.add_argument("model", help="NAME.safetensors")
     args = ap.parse_args(argv)
     try:
         if args.cmd == "export":
-            print(export_sb3_zip(args.model, args.out))
+            print(export_sb3_zip(args.model, args.out, force=args.force))
         elif args.cmd == "import":
-            print(import_sb3_zip(args.zip, args.name, trust=args.trust_pickle))
+            print(import_sb3_zip(args.zip, args.name, trust=args.trust_pickle, force=args.force))
         else:
             pol = load_policy(args.model)
             n = sum(p.numel() for p in pol.module.parameters())
@@ -1164,7 +1470,9 @@ def main(argv: list[str] | None = None) -> None:
                 f"action {pol.action_space}"
             )
     except ValueError as e:
-        sys.exit(f"error: {e}")
+        from agents._cli import usage_error
+
+        usage_error(f"agents.policy_io {args.cmd}", str(e))
 
 
 if __name__ == "__main__":

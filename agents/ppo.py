@@ -148,7 +148,10 @@ class Args:
     run_root: str = "runs/agents"
     """where run directories are made"""
     save_model: str = ""
-    """write the best model (on the evaluation seeds) to STEM.* via agents.save_policy"""
+    """write the best model (on the evaluation seeds) to STEM.* via agents.save_policy (checked
+    before the work: existing files need --force true)"""
+    force: bool = False
+    """overwrite an existing --save-model STEM.safetensors / STEM.json"""
     progress_bar: bool = True
     """show a progress bar"""
 
@@ -169,14 +172,16 @@ def parse_lattice(lattice: str) -> tuple[int, int]:
 
 
 def parse_seeds(text: str) -> range:
-    """``"A:B"`` -> ``range(A, B)``."""
+    """``"A:B"`` -> ``range(A, B)`` (at most ``shear_env.checks.MAX_EPISODES`` seeds)."""
+    from shear_env.checks import check_seed_range
+
     try:
         a, b = (int(v) for v in str(text).split(":"))
     except ValueError:
         raise ValueError(f"seeds must look like A:B (seeds A ... B-1), got {text!r}") from None
     if not 0 <= a < b:
         raise ValueError(f"seeds A:B need 0 <= A < B, got {text!r}")
-    return range(a, b)
+    return check_seed_range(range(a, b), "eval_seeds")
 
 
 def parse_env_kwargs(items: list[str]) -> dict[str, Any]:
@@ -262,6 +267,16 @@ def check_args(args: Args) -> None:
             low = f">= {lo}" if closed else f"> {lo}"
             raise ValueError(f"{name} must be a finite number {low} and <= {hi}, got {v!r}")
     _channels(args.field_channels)
+    from shear_env.checks import check_output, check_output_dir
+
+    check_output_dir(args.run_root, "run_root")  # a run directory can be made in it
+    if args.save_model:
+        from agents.policy_io import model_paths
+
+        for path in model_paths(args.save_model):  # before the work, not after the training
+            check_output(
+                path, "save_model", force=args.force, create_parent=True, force_flag="--force true"
+            )
 
 
 def _channels(text: str) -> tuple[int, ...]:
@@ -525,6 +540,66 @@ def policy_kwargs(args: Args, env_kwargs: dict[str, Any], values: np.ndarray) ->
     }
 
 
+MAX_WIDTH, MAX_CANDIDATES = 4096, 1024
+POLICY_KWARGS = (
+    "arch", "hidden", "cand_hidden", "cand_activation", "greedy_prior", "values", "actions",
+    "action_mode", "stress_penalty", "field_encoder", "field_channels", "periodic",
+)  # fmt: skip
+
+
+def check_policy_kwargs(kw: Any) -> None:
+    """The ``cleanrl_ppo`` kwargs of a model file, every value checked (a ValueError naming
+    the key and what is allowed): ``values`` and ``actions`` are what the policy outputs."""
+
+    def real(v: Any) -> bool:
+        return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+    def width(v: Any) -> bool:
+        return isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= MAX_WIDTH
+
+    if not isinstance(kw, dict):
+        raise ValueError(f"policy kwargs must be an object, got {type(kw).__name__}")
+    missing = {"arch", "hidden", "values", "actions", "stress_penalty"} - set(kw)
+    if missing:
+        raise ValueError(f"policy kwargs lack {sorted(missing)}")
+    unknown = sorted(set(kw) - set(POLICY_KWARGS), key=str)
+    if unknown:
+        raise ValueError(f"unknown policy kwargs {unknown}; allowed: {list(POLICY_KWARGS)}")
+    values, actions = kw["values"], kw["actions"]
+    checks = [
+        ("arch", kw["arch"] in ARCHES if isinstance(kw["arch"], str) else False,
+         f"one of {ARCHES}"),
+        ("hidden", width(kw["hidden"]), f"a whole number in 1 ... {MAX_WIDTH}"),
+        ("cand_hidden", width(kw.get("cand_hidden", 1)), f"a whole number in 1 ... {MAX_WIDTH}"),
+        ("cand_activation", kw.get("cand_activation", "tanh") in ("tanh", "relu"),
+         "'tanh' or 'relu'"),
+        ("greedy_prior", real(kw.get("greedy_prior", 0.0)) and kw.get("greedy_prior", 0.0) >= 0,
+         "a finite number >= 0"),
+        ("values", isinstance(values, list) and 1 <= len(values) <= MAX_CANDIDATES
+         and all(real(v) and 0 <= v <= 1 for v in values),
+         f"a list of 1 to {MAX_CANDIDATES} numbers in [0, 1]"),
+        ("actions", isinstance(actions, list) and isinstance(values, list)
+         and len(actions) == len(values)
+         and all(isinstance(a, list) and len(a) == 2 and all(real(x) and -1 <= x <= 1 for x in a)
+                 for a in actions),
+         "one pair of numbers in [-1, 1] per value"),
+        ("action_mode", kw.get("action_mode", "center_width") in ("center_width", "endpoints"),
+         "'center_width' or 'endpoints'"),
+        ("stress_penalty", real(kw["stress_penalty"]) and kw["stress_penalty"] >= 0,
+         "a finite number >= 0"),
+        ("field_encoder", isinstance(kw.get("field_encoder", False), bool), "true or false"),
+        ("field_channels", isinstance(kw.get("field_channels", [8]), list)
+         and 1 <= len(kw.get("field_channels", [8])) <= 16
+         and all(isinstance(c, int) and not isinstance(c, bool) and 1 <= c <= 1024
+                 for c in kw.get("field_channels", [8])),
+         "a list of 1 to 16 whole numbers in 1 ... 1024"),
+        ("periodic", isinstance(kw.get("periodic", True), bool), "true or false"),
+    ]  # fmt: skip
+    for key, ok, what in checks:
+        if not ok:
+            raise ValueError(f"policy kwargs {key} must be {what}, got {kw.get(key)!r}")
+
+
 def build_policy(kwargs: dict[str, Any], observation_space: Any, action_space: Any) -> ActorCritic:
     """The network of a saved ``cleanrl_ppo`` policy (``agents.load_policy`` loads its
     weights): ``kwargs`` from ``policy_kwargs``, the env's Dict observation space and Box
@@ -538,9 +613,7 @@ def build_policy(kwargs: dict[str, Any], observation_space: Any, action_space: A
         )
     if not (isinstance(action_space, spaces.Box) and action_space.shape == (2,)):
         raise ValueError(f"action_space must be the env's Box of shape (2,), got {action_space!r}")
-    missing = {"arch", "hidden", "values", "actions", "stress_penalty"} - set(kwargs)
-    if missing:
-        raise ValueError(f"policy kwargs lack {sorted(missing)}")
+    check_policy_kwargs(kwargs)
     n_state = int(np.prod(observation_space["state"].shape))
     fld = observation_space.spaces.get("field")
     policy = ActorCritic(kwargs, n_state, None if fld is None else tuple(fld.shape))
@@ -988,6 +1061,7 @@ def _hyperparams(args: Args) -> dict[str, Any]:
     from agents.policy_io import repo_path
 
     hp = dataclasses.asdict(args)
+    hp.pop("force")  # how existing outputs are treated, not what the run is
     for key in ("run_root", "save_model"):
         hp[key] = repo_path(hp[key]) if hp[key] else hp[key]
     return hp

@@ -35,7 +35,6 @@ import dataclasses
 import inspect
 import logging
 import math
-import os
 import platform
 import re
 import time
@@ -57,15 +56,19 @@ import shear_env
 from agents import _cli
 from agents.baselines import HELD_OUT_START, TRAIN_SEEDS, VALIDATION_START, env_spaces
 from agents.policy_io import (
+    MAX_EPISODE_STEPS,
     PATH_ARGS,
+    SB3_HYPERPARAM_CHECKS,
     check_buildable,
     check_meta,
     command_from_argv,
     meta_from_train_config,
+    model_paths,
     repo_path,
     save_policy,
     sb3_policy_kwargs,
 )
+from shear_env.checks import check_output, check_output_dir
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yml")
 log = logging.getLogger("agents.train")  # also when run as __main__
@@ -103,7 +106,10 @@ class Args:
     run_root: str = "runs/agents"
     """where run directories are made"""
     save_model: str | None = None
-    """save the best (else the final) model as PREFIX.safetensors + PREFIX.json"""
+    """save the best (else the final) model as PREFIX.safetensors + PREFIX.json (checked before
+    the work: existing files need --force true)"""
+    force: bool = False
+    """overwrite an existing --save-model PREFIX.safetensors / PREFIX.json"""
     progress_bar: bool = True
     """show a progress bar"""
     tensorboard: bool = True
@@ -227,52 +233,25 @@ NOT_HYPERPARAMS = (
     "tensorboard_log",
     "_init_setup_model",
 )
-MAX_N_ENVS = 4096
 
 
 def _is_int(v: Any) -> bool:
     return isinstance(v, int) and not isinstance(v, bool)
 
 
-def _real(v: Any) -> bool:
-    return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
-
-
-def _lin(v: Any, ok: Any) -> bool:
-    """A value or an RL Zoo schedule ``lin_X`` whose ``X`` passes ``ok``."""
-    if isinstance(v, str) and v.startswith("lin_"):
-        try:
-            return ok(float(v[4:]))
-        except ValueError:
-            return False
-    return _real(v) and ok(v)
-
-
-# key -> (check, what is allowed); the keys are checked against PPO's signature in tests.
+# key -> (check, what is allowed); the keys are checked against PPO's signature in tests. The
+# counts and PPO's scalars are the checks a model file's hyperparams get when it is loaded
+# (agents.policy_io.SB3_HYPERPARAM_CHECKS, with its caps: MAX_N_STEPS, ...).
 HP_CHECKS: dict[str, tuple[Any, str]] = {
-    "n_timesteps": (lambda v: _is_int(v) and v >= 1, "a positive integer"),
-    "n_envs": (lambda v: _is_int(v) and 1 <= v <= MAX_N_ENVS, f"an integer in 1 ... {MAX_N_ENVS}"),
-    "max_episode_steps": (lambda v: _is_int(v) and v >= 1, "a positive integer"),
+    **SB3_HYPERPARAM_CHECKS,
+    "max_episode_steps": (
+        lambda v: _is_int(v) and 1 <= v <= MAX_EPISODE_STEPS,
+        f"a positive integer <= {MAX_EPISODE_STEPS}",
+    ),
     "env_kwargs": (lambda v: isinstance(v, dict), "a mapping of the env's keywords"),
     "policy": (lambda v: v == "MlpPolicy", "'MlpPolicy' (ActorCriticPolicy)"),
-    "learning_rate": (lambda v: _lin(v, lambda x: x > 0), "a number > 0 or lin_X with X > 0"),
-    "n_steps": (lambda v: _is_int(v) and v >= 1, "a positive integer"),
-    "batch_size": (lambda v: _is_int(v) and v >= 2, "an integer >= 2"),
-    "n_epochs": (lambda v: _is_int(v) and v >= 1, "a positive integer"),
-    "gamma": (lambda v: _real(v) and 0 < v <= 1, "a number in (0, 1]"),
-    "gae_lambda": (lambda v: _real(v) and 0 <= v <= 1, "a number in [0, 1]"),
-    "clip_range": (lambda v: _lin(v, lambda x: x > 0), "a number > 0 or lin_X with X > 0"),
-    "clip_range_vf": (
-        lambda v: v is None or _lin(v, lambda x: x > 0),
-        "null, a number > 0 or lin_X with X > 0",
-    ),
-    "normalize_advantage": (lambda v: isinstance(v, bool), "true or false"),
-    "ent_coef": (lambda v: _real(v) and v >= 0, "a number >= 0"),
-    "vf_coef": (lambda v: _real(v) and v >= 0, "a number >= 0"),
-    "max_grad_norm": (lambda v: _real(v) and v > 0, "a number > 0"),
     "use_sde": (lambda v: v is False, "false (the model files rebuild policies without gSDE)"),
     "sde_sample_freq": (lambda v: _is_int(v) and v >= -1, "an integer >= -1"),
-    "target_kl": (lambda v: v is None or (_real(v) and v > 0), "null or a number > 0"),
     "stats_window_size": (lambda v: _is_int(v) and v >= 1, "a positive integer"),
     "policy_kwargs": (lambda v: isinstance(v, dict), "a mapping (see agents.policy_io)"),
 }
@@ -310,8 +289,9 @@ def _env_check(env_id: str, key: str) -> tuple[Any, str] | None:
         return (lambda v: v == name, f"{name!r} ({cls}) for {env_id}")
     if key == "max_episode_steps" and DEFAULT_MAX_EPISODE_STEPS.get(env_id, 0) is None:
         return (
-            lambda v: v is None or (_is_int(v) and v >= 1),
-            f"null (no time limit: the budget ends {env_id}'s episodes) or a positive integer",
+            lambda v: v is None or (_is_int(v) and 1 <= v <= MAX_EPISODE_STEPS),
+            f"null (no time limit: the budget ends {env_id}'s episodes) or a positive integer "
+            f"<= {MAX_EPISODE_STEPS}",
         )
     return None
 
@@ -388,15 +368,20 @@ def check_args(args: Args, n_envs: int) -> None:
     root = Path(args.run_root)
     if root.exists() and not root.is_dir():
         raise ValueError(f"run_root {root} exists and is not a directory")
+    check_output_dir(root, "run_root")  # a run directory can be made in it
     if args.save_model is not None:
         prefix = Path(args.save_model)
         if not prefix.name or prefix.name in (".", "..") or Path(args.save_model).suffix == ".zip":
             raise ValueError(f"save_model must be a path prefix PREFIX (no .zip), got {prefix}")
-        for d in (prefix.parent, *prefix.parent.parents):
-            if d.exists():
-                if not d.is_dir() or not os.access(d, os.W_OK):
-                    raise ValueError(f"save_model {prefix}: {d} is not a writable directory")
-                break
+        for path in model_paths(prefix):  # before the work: never after hours of training
+            check_output(
+                path,
+                "save_model",
+                force=args.force,
+                inputs=(args.hyperparams,),
+                create_parent=True,
+                force_flag="--force true",
+            )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -510,6 +495,7 @@ def train(args: Args) -> Path:
     total = int(args.total_timesteps if args.total_timesteps is not None else hp["n_timesteps"])
     check_args(args, n_envs)
     args_record = dataclasses.asdict(args)
+    args_record.pop("force")  # how existing outputs are treated, not what the run is
     for key in PATH_ARGS:
         if args_record[key] is not None:
             args_record[key] = repo_path(args_record[key])

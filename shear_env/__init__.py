@@ -16,7 +16,14 @@ from typing import Any
 from gymnasium.envs.registration import register, registry
 
 from .params import ACTION_MODES, TASKS, EnvParams, action_from_refresh, refresh_from_action
-from .shear_band import ENV_ID, MAX_EPISODE_STEPS, ShearBandEnv, ShearBandVectorEnv
+from .shear_band import (
+    ENV_ID,
+    MAX_EPISODE_STEPS,
+    EpisodeEndGuard,
+    LargeEnvWarning,
+    ShearBandEnv,
+    ShearBandVectorEnv,
+)
 from .v1 import ENV_ID_V1, ShearBandV1Env, ShearBandV1VectorEnv
 
 __all__ = [
@@ -26,6 +33,8 @@ __all__ = [
     "MAX_EPISODE_STEPS",
     "TASKS",
     "EnvParams",
+    "EpisodeEndGuard",
+    "LargeEnvWarning",
     "ShearBandEnv",
     "ShearBandV1Env",
     "ShearBandV1VectorEnv",

@@ -20,6 +20,9 @@ from . import _kernels as KK
 from .params import EnvParams, not_finite_error
 
 BAND_RGB = (230, 40, 40)
+# a batched reset draws the uniforms of at most this many doubles' worth of lattices (16 MiB)
+# before each kernel call
+RESET_CHUNK_DOUBLES = 1 << 21
 
 
 class _ParallelChooser:
@@ -156,6 +159,30 @@ class _Engine:
         if self.chooser is not None:
             self.chooser.record(self.parallel, time.perf_counter() - self._t0)
 
+    def start_many(self, idx: np.ndarray, streams: _UniformStreams, lo: np.ndarray) -> None:
+        """New episodes of the lattices ``idx`` (int64), lattice ``idx[k]`` drawn ``U[lo[k],
+        1]`` from its stream: what ``BatchState.reset`` does one lattice at a time (the same
+        numbers, bit for bit), with the draws in one generator call per lattice and the fields,
+        bands and sums of many lattices in one kernel call (``_kernels.reset_fields``)."""
+        s = self.state
+        cfg = s.config
+        ly, lx = cfg.ly, cfg.lx
+        per = max(1, RESET_CHUNK_DOUBLES // (ly * lx))  # lattices per kernel call
+        for a in range(0, len(idx), per):
+            sub = np.ascontiguousarray(idx[a : a + per])
+            u = np.empty((sub.size, ly, lx), np.float64)
+            for j, i in enumerate(sub):
+                streams.fill_rows(int(i), u[j])
+            lows = np.ascontiguousarray(lo[a : a + per], np.float64)
+            if self.levels:  # config.to_grid(lo, 1.0), lattice by lattice
+                grid = np.array([cfg.to_grid(float(x), 1.0) for x in lows], np.float64)
+                ka, kb = np.ascontiguousarray(grid[:, 0]), np.ascontiguousarray(grid[:, 1])
+            else:
+                ka = kb = lows
+            par = self.parallel and sub.size >= ENV_PARALLEL_OBSERVE
+            kernel = KK.reset_parallel if par else KK.reset_serial
+            kernel(s.lattices, s.stencil, s.periodic, self.levels, sub, u, lows, ka, kb)
+
     def rgb(self, i: int, scale: int) -> np.ndarray:
         """Lattice ``i`` as a uint8 ``(Ly*scale, Lx*scale, 3)`` image, band in red."""
         rho = self.state.public_field(i)
@@ -209,6 +236,15 @@ class _UniformStreams:
     def _refill(self, i: int) -> None:
         self.gens[i].random(out=self.buf[i])
         self.ptr[i] = 0
+
+    def fill_rows(self, i: int, out: np.ndarray) -> None:
+        """Write sub-env ``i``'s next ``out.shape[0]`` rows into ``out`` (float64, C order):
+        straight from its generator when nothing is buffered, which hands out the numbers
+        ``take_rows`` would (a generator's doubles do not depend on how they are asked for)."""
+        if self.ptr[i] >= self.rows:
+            self.gens[i].random(out=out)
+        else:
+            out[...] = self.take_rows(i, out.shape[0])
 
     def take_rows(self, i: int, m: int) -> np.ndarray:
         """The next ``m`` rows of sub-env ``i``'s stream, ``(m, Lx)``."""

@@ -135,5 +135,60 @@ def next_rows(buf, ptr, skip, out):
         ptr[i] = p + 1
 
 
+@njit(cache=True, inline="always")
+def _reset_one(j, lattices, stencil, periodic, levels, idx, u, lo, ka, kb):
+    fields, bands, _, costs, totals, ts, hams, bp, acc = lattices
+    i = idx[j]
+    f = fields[i]
+    lx, ly = f.shape
+    uj = u[j]
+    if levels > 0:  # BatchState.draw on a grid: ka + floor(u (kb - ka + 1)), capped at kb
+        a = ka[j]
+        b = kb[j]
+        w = b - a + 1.0
+        for y in range(ly):
+            for x in range(lx):
+                f[x, y] = min(a + np.floor(uj[y, x] * w), b)
+    else:  # BatchState.draw: lo + (1 - lo) u, rounded to the field's dtype
+        a = lo[j]
+        d = 1.0 - a
+        for y in range(ly):
+            for x in range(lx):
+                f[x, y] = a + d * uj[y, x]
+    K.dp_band(f, stencil, periodic, bp[i], acc[i], bands[i])
+    total, comp = K.field_sum(f)
+    totals[i, 0] = total
+    totals[i, 1] = comp
+    ts[i] = 0
+    hams[i] = -1
+    band = bands[i]
+    cost = 0.0  # K.band_sum of a 2-D lattice: left to right
+    for x in range(lx):
+        cost += float(f[x, band[x]])
+    costs[i] = cost
+
+
+@njit(cache=True)
+def reset_serial(lattices, stencil, periodic, levels, idx, u, lo, ka, kb):
+    """New fields for the lattices ``idx``: ``BatchState.reset`` (``draw`` then
+    ``set_field``) for each, bit for bit, from the uniforms ``u[j]`` (``(Ly, Lx)``, row-major,
+    as the generator drew them) with the lower bound ``lo[j]`` (float fields) or the grid range
+    ``[ka[j], kb[j]]`` (quantised ones); then the band, the sums, the clock and the Hamming
+    marker, as ``set_field``."""
+    for j in range(idx.shape[0]):
+        _reset_one(j, lattices, stencil, periodic, levels, idx, u, lo, ka, kb)
+
+
+@njit(cache=True, parallel=True)
+def reset_parallel(lattices, stencil, periodic, levels, idx, u, lo, ka, kb):
+    """``reset_serial`` with the lattices spread over the cores."""
+    for j in prange(idx.shape[0]):
+        _reset_one(j, lattices, stencil, periodic, levels, idx, u, lo, ka, kb)
+
+
 # numba caches a kernel by its own file: these compile core.kernels' helpers into themselves
-K.drop_stale_caches((observe_serial, observe_parallel), (K.__file__,), "shear_env_kernels")
+K.drop_stale_caches(
+    (observe_serial, observe_parallel, reset_serial, reset_parallel),
+    (K.__file__,),
+    "shear_env_kernels",
+)

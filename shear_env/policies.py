@@ -18,6 +18,7 @@ import numpy as np
 
 from core.config import count_arg
 
+from .checks import MAX_EPISODES
 from .logs import configure_logging
 from .params import action_from_refresh
 from .shear_band import MAX_EPISODE_STEPS, ShearBandVectorEnv
@@ -125,7 +126,12 @@ def sanity_table(
 
 def main(argv: Sequence[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=count_arg(1), default=8, help="episodes per policy, >= 1")
+    ap.add_argument(
+        "--seeds",
+        type=count_arg(1, MAX_EPISODES),
+        default=8,
+        help=f"episodes per policy, 1 ... {MAX_EPISODES}",
+    )
     ap.add_argument("--step", type=float, default=0.1, help="grid spacing of a and b")
     args = ap.parse_args(argv)
     configure_logging()
@@ -135,7 +141,10 @@ def main(argv: Sequence[str] | None = None) -> None:
         ap.error(f"argument --step: {e}")
     for task in ("stress_limit", "shear_work"):
         t0 = time.perf_counter()
-        tab = sanity_table(task, range(args.seeds), args.step)
+        try:
+            tab = sanity_table(task, range(args.seeds), args.step)
+        except ValueError as e:  # e.g. more envs than the memory holds
+            ap.exit(2, f"{ap.prog}: error: {' '.join(str(e).splitlines())}\n")
         print(f"task={task}  ({args.seeds} seeds, 16x16, {MAX_EPISODE_STEPS} steps)")
         for (a, b), m, s in tab["constant"][:5]:
             print(f"  {f'constant [{a:g}, {b:g}]':<28} return {m:7.2f} +- {s:.2f}")

@@ -44,8 +44,10 @@ import numpy as np
 from core import __version__
 from core.batch import BatchState
 from core.config import MAX_SIDE, count_arg
+from core.ensemble.storage import atomic_write_text
 
 from . import _lookahead as LA
+from .checks import check_output, check_output_dir, check_seed_range
 from .logs import configure_logging
 from .params import action_from_refresh, refresh_from_action
 from .policies import constant_grid
@@ -747,7 +749,10 @@ def _parse_range(text: str, what: str) -> range:
         ) from None
     if lo < 0 or hi <= lo:
         raise argparse.ArgumentTypeError(f"{what} must satisfy 0 <= START < STOP, got {text!r}")
-    return range(lo, hi)
+    try:
+        return check_seed_range(range(lo, hi), what)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
 
 
 def _seeds(text: str) -> range:
@@ -844,9 +849,17 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--retune", action="store_true", help="tune again even if cached in --out")
     ap.add_argument("--json", action="store_true", help="print the run as strict JSON")
-    ap.add_argument("--out", default=None, help="JSON file to merge the run into (and cache)")
     ap.add_argument(
-        "--trace", type=count_arg(0), default=1, help="episodes whose steps are recorded"
+        "--out",
+        default=None,
+        help="JSON file to merge the run into (and cache the tuning in); its folder must exist; "
+        "checked before the work",
+    )
+    ap.add_argument(
+        "--trace",
+        type=count_arg(0),
+        default=1,
+        help="the first N episodes of --seeds whose steps are recorded (N <= the number of seeds)",
     )
     ap.add_argument("--no-progress", action="store_true", help="no progress bar")
     ap.add_argument(
@@ -910,17 +923,26 @@ def _command(argv: Sequence[str]) -> str:
     return shlex.join(["python", "-m", "shear_env.reference", *argv])
 
 
+PROG = "python -m shear_env.reference"
+
+
+def _fail(message: str) -> None:
+    """The command line's refusal: one line on stderr, exit status 2."""
+    print(f"{PROG}: error: {' '.join(str(message).splitlines())}", file=sys.stderr)
+    raise SystemExit(2)
+
+
 def _load(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {"version": __version__, "tuned": {}, "runs": {}}
     try:
         data = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise SystemExit(f"python -m shear_env.reference: cannot read --out {path}: {e}") from None
+    except (OSError, ValueError) as e:
+        _fail(f"cannot read --out {path}: {e}")
     if not isinstance(data, dict) or "runs" not in data or "tuned" not in data:
-        raise SystemExit(
-            f"python -m shear_env.reference: --out {path} is not a results file of this tool "
-            f"(no 'runs' and 'tuned' keys); choose another file"
+        _fail(
+            f"--out {path} is not a results file of this tool (no 'runs' and 'tuned' keys); "
+            "choose another file"
         )
     return data
 
@@ -963,9 +985,30 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.figures is not None:
         if not args.out or not Path(args.out).is_file():
             ap.error("--figures draws the runs of an existing --out FILE; pass --out")
-        for path in plot_results(_load(Path(args.out)), Path(args.figures)):
-            print(f"wrote {path}")
+        try:
+            check_output_dir(args.figures, "--figures")
+        except ValueError as e:
+            ap.error(str(e))
+        data = _load(Path(args.out))
+        try:
+            for path in plot_results(data, Path(args.figures)):
+                print(f"wrote {path}")
+        except OSError as e:
+            _fail(f"cannot write into --figures {args.figures}: {e}")
         return 0
+    out_path = None
+    if args.out is not None:  # before any work; the file is merged into, so it may exist
+        if args.out and not Path(args.out).parent.is_dir():
+            ap.error(f"--out must be a file in an existing folder, got {args.out!r}")
+        try:
+            out_path = check_output(args.out, "--out", force=True)
+        except ValueError as e:
+            ap.error(str(e))
+    if args.trace > len(args.seeds):
+        ap.error(
+            f"--trace {args.trace}: the first N episodes of --seeds are traced, N in 0 ... "
+            f"{len(args.seeds)} (the number of --seeds)"
+        )
     allowed = POLICIES if args.env == ENV_V1 else V0_POLICIES
     names = args.policies or list(allowed)
     bad = [p for p in names if p not in allowed]
@@ -984,9 +1027,6 @@ def main(argv: Sequence[str] | None = None) -> int:
     horizon = args.horizon
     if args.env == ENV_V0 and horizon is None and "planner" in names:
         horizon = V0_PLANNER_HORIZON
-    out_path = Path(args.out) if args.out else None
-    if out_path is not None and (out_path.is_dir() or not out_path.parent.is_dir()):
-        ap.error(f"--out must be a file in an existing folder, got {args.out!r}")
     data = _load(out_path) if out_path else {"version": __version__, "tuned": {}, "runs": {}}
     tune_cfg = {"env": args.env, "kwargs": kwargs, "tune_seeds": [args.tune_seeds.start,
                 args.tune_seeds.stop]}  # fmt: skip
@@ -1019,7 +1059,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             pol = build_policy(name, cached, horizon)
             t1 = time.perf_counter()
             results[name] = run_episodes(
-                bench, pol, seeds, args.options, trace=min(args.trace, len(seeds)), progress=bar
+                bench, pol, seeds, args.options, trace=args.trace, progress=bar
             )
             timing[name] = (time.perf_counter() - t1) / len(seeds)
     summary = summarise(results)
@@ -1046,9 +1086,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         rkey = _key({**run["config"], "seeds": [seeds[0], seeds[-1] + 1]})
         data["runs"][rkey] = run
         data["version"] = __version__
-        tmp = out_path.with_suffix(out_path.suffix + ".tmp")
-        tmp.write_text(dumps(_strict(data)) + "\n")
-        tmp.replace(out_path)
+        try:  # atomically: a failed write keeps the previous file
+            atomic_write_text(out_path, dumps(_strict(data)) + "\n")
+        except OSError as e:
+            if not args.json:  # nothing computed is lost: the run goes to stdout instead
+                print(json.dumps(run, allow_nan=False))
+            _fail(
+                f"cannot write --out {out_path}: {e.strerror or e}; the run's JSON was printed "
+                "instead"
+            )
     return 0
 
 

@@ -7,6 +7,9 @@ live here, as Gymnasium's cart-pole does; ``shear_env/__init__.py`` registers bo
 from __future__ import annotations
 
 import contextlib
+import copy
+import math
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -25,16 +28,55 @@ from .params import EnvParams, check_actions
 ENV_ID = "ShearBand-v0"
 MAX_EPISODE_STEPS = 256
 RENDER_FPS = 30
+#: ``render_scale``: pixels per lattice cell, at most this many ...
+MAX_RENDER_SCALE = 64
+#: ... and ``render()`` in ``rgb_array`` mode returns at most this many bytes of frames at once
+MAX_FRAME_BYTES = 1 << 30
+#: a vector env that would hold more than this many bytes, or whose reset would take more than
+#: ``LARGE_RESET_SECONDS``, says so when it is made (``LargeEnvWarning``)
+LARGE_ENV_BYTES = 4 << 30
+LARGE_RESET_SECONDS = 10.0
+# the batched reset's cost, measured on a 2-core machine with both cores busy (100000 envs of
+# 64 x 64: 14 s, 26 s for the first reset, which also touches the fields' memory): a generator
+# per seeded sub-env and the draw of its field, then the kernel and the observation
+RESET_SECONDS_PER_ENV = 35e-6
+RESET_SECONDS_PER_ELEMENT = 30e-9
 
 
-def _check_render(render_mode: Any, modes: list[str], render_scale: Any) -> int:
+class LargeEnvWarning(UserWarning):
+    """A vector env so large that making and resetting it takes noticeable memory and time."""
+
+
+def _check_render(
+    render_mode: Any, modes: list[str], render_scale: Any, params: Any = None, frames: int = 1
+) -> int:
+    """``render_scale`` as an int in ``[1, MAX_RENDER_SCALE]``; with ``render_mode=
+    "rgb_array"`` also small enough that ``frames`` frames of the lattice of ``params`` fit in
+    ``MAX_FRAME_BYTES`` (ValueError naming the allowed range)."""
     if render_mode is not None and render_mode not in modes:
         raise ValueError(f"render_mode must be None or one of {modes}, got {render_mode!r}")
+    allowed = f"render_scale must be a whole number in [1, {MAX_RENDER_SCALE}]"
     if isinstance(render_scale, bool) or not isinstance(render_scale, int | np.integer):
-        raise ValueError(f"render_scale must be a whole number >= 1, got {render_scale!r}")
-    if render_scale < 1:
-        raise ValueError(f"render_scale must be >= 1, got {render_scale!r}")
-    return int(render_scale)
+        raise ValueError(f"{allowed} (pixels per lattice cell), got {render_scale!r}")
+    if not 1 <= render_scale <= MAX_RENDER_SCALE:
+        raise ValueError(f"{allowed} (pixels per lattice cell), got {render_scale!r}")
+    scale = int(render_scale)
+    if render_mode == "rgb_array" and params is not None:
+        per = frames * params.lx * params.ly * 3  # bytes of the frames at scale 1
+        top = min(MAX_RENDER_SCALE, math.isqrt(MAX_FRAME_BYTES // per))
+        what = f"{frames} frame{'s' if frames != 1 else ''} of a {params.ly} x {params.lx} lattice"
+        if top < 1:
+            raise ValueError(
+                f"render_mode='rgb_array': {what} take {format_bytes(per)} even at "
+                f"render_scale=1, more than {format_bytes(MAX_FRAME_BYTES)}; use fewer envs or "
+                "no render_mode"
+            )
+        if scale > top:
+            raise ValueError(
+                f"render_scale must be a whole number in [1, {top}] for {what} (render() returns "
+                f"at most {format_bytes(MAX_FRAME_BYTES)} of frames at once), got {scale}"
+            )
+    return scale
 
 
 def _check_no_options(options: dict[str, Any] | None) -> None:
@@ -52,15 +94,39 @@ def _check_seed(seed: Any) -> int | None:
     raise ValueError(f"seed must be a non-negative int or None, got {seed!r}")
 
 
+def _extra_bytes(params: EnvParams, n: int, vector: bool) -> int:
+    """Bytes beside the lattices: an observation space holds float32 low and high and two bool
+    masks, 10 bytes an element (the vector env's batched space is a view of its single one's);
+    observations are float32, two batches of them in the vector env (SAME_STEP)."""
+    return params.n_channels * params.model.n_elements * (10 + (8 * n if vector else 4))
+
+
+def _warn_if_large(params: EnvParams, n: int, extra: int) -> None:
+    m = params.model
+    held = m.state_bytes(n) + extra
+    seconds = n * (RESET_SECONDS_PER_ENV + m.n_elements * RESET_SECONDS_PER_ELEMENT)
+    if held < LARGE_ENV_BYTES and seconds < LARGE_RESET_SECONDS:
+        return
+    warnings.warn(
+        f"{n} envs of a {m.ly} x {m.lx} lattice (lx={m.lx}, ly={m.ly}) hold about "
+        f"{format_bytes(held)} of memory (about {format_bytes(held // n)} each), and a reset "
+        f"of all of them draws {n * m.n_elements:.3g} uniforms: roughly {seconds:.0f} s (as "
+        "measured on a busy 2-core machine; a seeded reset makes a generator per env); fewer "
+        "or smaller envs make and reset faster",
+        LargeEnvWarning,
+        stacklevel=5,
+    )
+
+
 @contextlib.contextmanager
 def _memory_guard(params: EnvParams, n: int, vector: bool):
     """A ValueError naming lx and ly before N lattices, their spaces and observations are
     allocated, or when an allocation fails all the same (a limit the estimate cannot see)."""
     what = f"{n} envs of " if vector else "an env of "
-    # an observation space holds float32 low and high and two bool masks: 10 bytes an element;
-    # the vector env adds the batched space and two float32 observation batches (SAME_STEP)
-    extra = params.n_channels * params.model.n_elements * (10 + (18 * n if vector else 4))
+    extra = _extra_bytes(params, n, vector)
     params.model.check_memory(n, extra=extra, what=what)
+    if vector:
+        _warn_if_large(params, n, extra)
     try:
         yield
     except MemoryError:
@@ -150,7 +216,11 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
     ## Episode End
 
     No task terminates. Episodes are truncated after ``max_episode_steps`` steps (256 as
-    registered, i.e. the field refreshed ``Ly`` times over for 16 x 16).
+    registered, i.e. the field refreshed ``Ly`` times over for 16 x 16). Gymnasium's
+    ``TimeLimit`` truncates them, and lets a caller step on afterwards;
+    ``shear_env.EpisodeEndGuard(gym.make(...))`` refuses such a step (``RuntimeError`` until
+    ``reset()``), as ShearBand-v1 refuses one after its budget. The vector env refuses it
+    itself with ``autoreset_mode=DISABLED``, and otherwise resets the sub-env (Gymnasium 1.x).
 
     ## Arguments
 
@@ -174,13 +244,15 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
     | `band_channel`   | `True`           | add the band as observation channel 1                |
     | `action_mode`    | `"center_width"` | `"center_width"`, `"endpoints"` or `"paper"`         |
     | `render_mode`    | `None`           | `"rgb_array"` or `"human"` (matplotlib)              |
-    | `render_scale`   | `8`              | pixels per lattice cell in `rgb_array` frames        |
+    | `render_scale`   | `8`              | pixels per lattice cell in `rgb_array` frames, 1-64  |
     | `max_episode_steps` | `256`         | `gym.make`'s time limit                              |
 
     Bad values raise ``ValueError`` naming the keyword (the lattice must be ``"site"`` or
     ``"tilted"``: the hierarchical lattice has no ``(Ly, Lx)`` image; actions must be real
     numbers, not strings, bools or complex; ``reset(seed=...)`` takes None or an int >= 0; a
-    lattice too large for the memory names ``lx`` and ``ly``).
+    lattice too large for the memory names ``lx`` and ``ly``; ``render_scale`` is a whole number
+    in ``[1, 64]``, and with ``render_mode="rgb_array"`` small enough that the frames
+    ``render()`` returns at once fit in 1 GiB: the message names the largest allowed).
 
     ``info`` (from ``reset`` and ``step``) describes the current state: ``t`` (steps since reset),
     ``band`` (``P*_t``, int64 rows, length ``Lx``), ``band_density`` (``sigma``), ``avrho`` (mean
@@ -206,7 +278,9 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
     ) -> None:
         self.params = EnvParams.from_kwargs(**kwargs)
-        self.render_scale = _check_render(render_mode, self.metadata["render_modes"], render_scale)
+        self.render_scale = _check_render(
+            render_mode, self.metadata["render_modes"], render_scale, self.params
+        )
         self.render_mode = render_mode
         p = self.params
         with _memory_guard(p, 1, vector=False):
@@ -298,6 +372,64 @@ class ShearBandEnv(gym.Env[np.ndarray, np.ndarray]):
         return state
 
 
+class EpisodeEndGuard(gym.Wrapper, gym.utils.RecordConstructorArgs):
+    """Refuses a step after the time limit truncated the episode, until ``reset()``
+    (``RuntimeError``), as ``ShearBand-v1`` refuses one after its budget: stepping on would
+    quietly continue an episode the caller has been told is over.
+
+    Wrap what ``gym.make`` returns: ``EpisodeEndGuard(gym.make("ShearBand-v0"))``. The time
+    limit is Gymnasium's ``TimeLimit`` wrapper, whose truncation the env itself never sees,
+    and Gymnasium refuses ``make_vec`` with the native vector env for an id registered with an
+    additional wrapper, so this one is not registered. The vector envs check their own time
+    limit (``_NativeVectorEnv._check_steppable``: with ``autoreset_mode=DISABLED`` a step of a
+    truncated sub-env is a ``RuntimeError`` until it is reset)."""
+
+    def __init__(self, env: gym.Env) -> None:
+        gym.utils.RecordConstructorArgs.__init__(self)
+        gym.Wrapper.__init__(self, env)
+        self._truncated_at: int | None = None
+
+    def reset(self, **kwargs: Any):
+        self._truncated_at = None
+        return self.env.reset(**kwargs)
+
+    def step(self, action: Any):
+        if self._truncated_at is not None:
+            raise RuntimeError(
+                f"the episode was truncated after {self._truncated_at} steps (the time limit, "
+                "gym.make's max_episode_steps); call reset() before step()"
+            )
+        obs, reward, terminated, truncated, info = self.env.step(action)
+        if truncated:
+            self._truncated_at = int(info.get("t", -1))
+        return obs, reward, terminated, truncated, info
+
+
+def batch_space_view(space: spaces.Space, n: int) -> spaces.Space:
+    """``gymnasium.vector.utils.batch_space(space, n)`` for a ``Box`` (or a ``Dict`` of them)
+    whose bounds are read-only broadcast views of the single space's: equal to Gymnasium's
+    batched space, but it holds no ``n`` copies of the bounds (10 bytes per element and env:
+    8 GiB for 100000 envs of 64 x 64) and takes no time to make."""
+    if isinstance(space, spaces.Dict):
+        return spaces.Dict(
+            {k: batch_space_view(s, n) for k, s in space.spaces.items()},
+            seed=copy.deepcopy(space.np_random),
+        )
+    if not isinstance(space, spaces.Box):
+        return batch_space(space, n)
+    box = spaces.Box(
+        space.low[None].copy(),
+        space.high[None].copy(),
+        dtype=space.dtype,
+        seed=copy.deepcopy(space.np_random),
+    )
+    shape = (int(n), *space.shape)
+    box._shape = shape
+    for name in ("low", "high", "bounded_below", "bounded_above"):
+        setattr(box, name, np.broadcast_to(getattr(box, name), shape))
+    return box
+
+
 def _take(obs: np.ndarray | dict[str, np.ndarray], idx: Any):
     """``obs[idx]`` of a batched observation, an array (v0) or a dict of arrays (v1)."""
     if isinstance(obs, dict):
@@ -374,7 +506,7 @@ class _NativeVectorEnv(VectorEnv):
                 f"AutoresetMode, got {autoreset_mode!r}"
             ) from None
         modes = type(self).metadata["render_modes"]
-        self.render_scale = _check_render(render_mode, modes, render_scale)
+        self.render_scale = _check_render(render_mode, modes, render_scale, params, int(num_envs))
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.max_episode_steps = None if max_episode_steps is None else int(max_episode_steps)
@@ -382,11 +514,11 @@ class _NativeVectorEnv(VectorEnv):
         self.metadata = {**type(self).metadata, "autoreset_mode": autoreset_mode}
         with _memory_guard(params, self.num_envs, vector=True):
             self.single_observation_space = self._single_observation_space(params)
-            self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+            self.observation_space = batch_space_view(self.single_observation_space, self.num_envs)
             self._engine = self._make_engine(params, parallel)
             self._streams = _UniformStreams(self.num_envs, params.lx)
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.action_space = batch_space_view(self.single_action_space, self.num_envs)
         self.noop_action = params.noop_action
         self._autoreset = np.zeros(self.num_envs, np.bool_)
         self._started = False
@@ -407,8 +539,14 @@ class _NativeVectorEnv(VectorEnv):
         return ()
 
     def _start(self, i: int, rng: Any, *condition: float) -> None:
-        """A new episode of lattice ``i`` from ``rng``."""
+        """A new episode of lattice ``i`` from ``rng`` (the one-by-one path)."""
         self._engine.state.reset(i, rng)
+
+    def _start_many(self, idx: np.ndarray, conditions: tuple[np.ndarray, ...]) -> None:
+        """New episodes of the lattices ``idx`` from their streams, in one kernel call per
+        chunk (``conditions``: one array aligned with ``idx`` each; v0 has none)."""
+        lo = np.full(len(idx), float(self._params.model.rho_init))
+        self._engine.start_many(idx, self._streams, lo)
 
     def _advance(self) -> None:
         self._engine.advance()
@@ -417,7 +555,23 @@ class _NativeVectorEnv(VectorEnv):
         return self._engine.observe(rewards=rewards)
 
     def _check_steppable(self, pending: np.ndarray | None) -> None:
-        """Refuse a step that some sub-env cannot take (v0: every sub-env can)."""
+        """Refuse a step of a sub-env whose episode ended and was not reset (``DISABLED``
+        autoreset; ``pending``: the sub-envs this step resets, NEXT_STEP)."""
+        ended, why = self._ended()
+        if pending is not None:
+            ended &= ~pending
+        if ended.any():
+            raise RuntimeError(
+                f"sub-env(s) {np.flatnonzero(ended).tolist()} ended ({why}); reset them first, "
+                "e.g. reset(options={'reset_mask': mask})"
+            )
+
+    def _ended(self) -> tuple[np.ndarray, str]:
+        """The sub-envs whose episode is over, and why (v0: truncated by the time limit)."""
+        if self.max_episode_steps is None:
+            return np.zeros(self.num_envs, np.bool_), ""
+        ended = self._engine.state.ts >= self.max_episode_steps
+        return ended, f"truncated after max_episode_steps={self.max_episode_steps} steps"
 
     def _terminated(self) -> np.ndarray:
         return np.zeros(self.num_envs, np.bool_)
@@ -481,13 +635,35 @@ class _NativeVectorEnv(VectorEnv):
         return self._reset_parsed(self._seeds(seed), conditions, mask)
 
     def _reset_parsed(self, seeds, conditions, mask):
-        idx = range(self.num_envs) if mask is None else np.flatnonzero(mask)
-        for i in idx:
-            self._reset_one(i, seeds[i], *(c[i] for c in conditions))
+        idx = np.arange(self.num_envs) if mask is None else np.flatnonzero(mask)
+        self._reset_many(idx, [seeds[i] for i in idx], tuple(c[idx] for c in conditions))
         self._autoreset[idx] = False
         self._started = True
         obs, _, stats = self._observe(rewards=False)
         return obs, stats, mask
+
+    #: reset many sub-envs with one kernel call (False: one by one, ``_reset_one``; the
+    #: reference the tests compare the batched reset with, bit for bit)
+    _batched_reset = True
+
+    def _reset_many(
+        self,
+        idx: np.ndarray,
+        seeds: list[int | None] | None = None,
+        conditions: tuple[np.ndarray, ...] = (),
+    ) -> None:
+        """New episodes of the sub-envs ``idx``: ``seeds[k]`` (None keeps a stream) and
+        ``conditions`` aligned with ``idx``."""
+        if not self._batched_reset:
+            for k, i in enumerate(idx):
+                seed = None if seeds is None else seeds[k]
+                self._reset_one(i, seed, *(c[k] for c in conditions))
+            return
+        for k, i in enumerate(idx):
+            seed = None if seeds is None else seeds[k]
+            if seed is not None or self._streams.gens[i] is None:
+                self._streams.seed(i, seeding.np_random(seed)[0])
+        self._start_many(np.asarray(idx, np.int64), conditions)
 
     def _reset_one(self, i: int, seed: int | None = None, *condition: float) -> None:
         if seed is not None or self._streams.gens[i] is None:
@@ -530,8 +706,7 @@ class _NativeVectorEnv(VectorEnv):
         else:
             truncated = eng.state.ts >= self.max_episode_steps
         if pending is not None:  # these were stepped for nothing; their reset replaces it
-            for i in np.flatnonzero(pending):
-                self._reset_one(i)
+            self._reset_many(np.flatnonzero(pending))
             terminated[pending] = False
             truncated[pending] = False
         obs, rewards, stats = self._observe(rewards=True)
@@ -542,8 +717,7 @@ class _NativeVectorEnv(VectorEnv):
         done = terminated | truncated
         if self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
             final = (done, _take(obs, done), stats)
-            for i in np.flatnonzero(done):
-                self._reset_one(i)
+            self._reset_many(np.flatnonzero(done))
             obs, _, fresh = self._observe(rewards=False)
             stats = self._after_reset(fresh, stats, done)
         if self.autoreset_mode == AutoresetMode.NEXT_STEP:
@@ -588,6 +762,11 @@ class ShearBandVectorEnv(_NativeVectorEnv):
     uniforms of ``ShearBandEnv`` reset with that seed, also across automatic resets, so it
     reproduces that env (with its time limit) step for step.
 
+    ``reset()`` draws every sub-env's field and band in one kernel call; batched spaces are
+    views of the single ones. A vector env that would hold more than 4 GiB, or whose reset would
+    take more than about 10 s, says so when it is made (``LargeEnvWarning``: its memory and an
+    estimate of the reset's time).
+
     Args:
         num_envs: the number of lattices, >= 1.
         max_episode_steps: truncate each sub-env's episode after this many steps (None: never).
@@ -595,7 +774,8 @@ class ShearBandVectorEnv(_NativeVectorEnv):
             the next ``step``, which ignores its action and returns its reset observation with
             reward 0), ``SAME_STEP`` (reset within the step that ended it; the last observation
             and info are in ``info["final_obs"]``, ``info["final_info"]``) or ``DISABLED`` (reset
-            with ``reset(options={"reset_mask": mask})``).
+            with ``reset(options={"reset_mask": mask})``; stepping a sub-env truncated by
+            ``max_episode_steps`` raises ``RuntimeError`` until then).
         render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
         parallel: ``True``: spread the lattices over all cores (numba threads); ``False``: step
             them on the calling thread; ``"auto"`` (default): time both every 1024 steps and

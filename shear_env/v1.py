@@ -284,6 +284,26 @@ class _CoreV1:
         self.steps_left[i] = p.budget
         self.engine.state.reset(i, rng, rho_init=float(rho_init))
 
+    def start_many(self, idx: np.ndarray, streams, rho: np.ndarray, limit: np.ndarray) -> None:
+        """``start`` for the lattices ``idx`` (``rho``, ``limit`` aligned with them; NaN:
+        drawn), the fields in one kernel call (``_Engine.start_many``): the same numbers."""
+        p = self.params
+        (rlo, rhi), (slo, shi) = p.rho_init_range, p.stress_limit_range
+        cond = np.empty((self.rows, p.lx), np.float64)
+        for k, i in enumerate(idx):
+            r, s = float(rho[k]), float(limit[k])
+            if math.isnan(r) or math.isnan(s):
+                streams.fill_rows(int(i), cond)
+                u = cond.reshape(-1)
+                drawn_rho = rlo + (rhi - rlo) * float(u[0])
+                drawn_limit = slo + (shi - slo) * float(u[1])
+                r = drawn_rho if math.isnan(r) else r
+                s = drawn_limit if math.isnan(s) else s
+            self.rho_inits[i] = r
+            self.limits[i] = s
+            self.steps_left[i] = p.budget
+        self.engine.start_many(idx, streams, self.rho_inits[idx])
+
     def advance(self) -> None:
         self.engine.advance()
         self.steps_left -= 1
@@ -490,7 +510,7 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
     | `lookahead`          | `False`          | append the 21 look-ahead densities to `state`    |
     | `stochastic_refresh` | `0.0`            | minimum refresh width in `[0, 1]` (0: off)       |
     | `render_mode`        | `None`           | `"rgb_array"` or `"human"` (matplotlib)          |
-    | `render_scale`       | `8`              | pixels per lattice cell in `rgb_array` frames    |
+    | `render_scale`       | `8`              | pixels per lattice cell of frames, 1-64 (v0's)   |
 
     ``rho_init`` and ``stress_limit`` are not keywords (they are drawn; use the ranges or the
     reset options). Bad values raise ``ValueError`` naming the keyword. ``info`` (from
@@ -518,7 +538,9 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
         self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
     ) -> None:
         p = EnvParamsV1.from_kwargs(**kwargs)
-        self.render_scale = _check_render(render_mode, self.metadata["render_modes"], render_scale)
+        self.render_scale = _check_render(
+            render_mode, self.metadata["render_modes"], render_scale, p
+        )
         self.render_mode = render_mode
         with _memory_guard(p, 1, vector=False):  # v0's: a ValueError naming lx and ly
             self.observation_space = p.observation_space()
@@ -595,7 +617,8 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
             reward 0 and cost 0), ``SAME_STEP`` (reset within the step that ended it; the last
             observation and info are in ``info["final_obs"]``, ``info["final_info"]``) or
             ``DISABLED`` (reset with ``reset(options={"reset_mask": mask})``; stepping a
-            sub-env whose budget is used up raises ``RuntimeError``).
+            sub-env whose budget is used up, or that ``max_episode_steps`` truncated, raises
+            ``RuntimeError``).
         render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
         parallel: ``True``, ``False`` or ``"auto"`` (default), as ``ShearBandVectorEnv``'s;
             identical numbers in every mode.
@@ -624,21 +647,25 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
     def _start(self, i: int, rng, rho: float = np.nan, limit: float = np.nan) -> None:
         self._core.start(i, rng, rho, limit)
 
+    def _start_many(self, idx: np.ndarray, conditions: tuple[np.ndarray, ...]) -> None:
+        rho, limit = conditions if conditions else (np.full(idx.size, np.nan),) * 2
+        self._core.start_many(idx, self._streams, rho, limit)
+
     def _advance(self) -> None:
         self._core.advance()
 
     def _observe(self, rewards: bool):
         return self._core.observe(rewards)
 
-    def _check_steppable(self, pending: np.ndarray | None) -> None:
-        ended = self._core.steps_left <= 0
-        if pending is not None:
-            ended &= ~pending
-        if ended.any():
-            raise RuntimeError(
-                f"sub-env(s) {np.flatnonzero(ended).tolist()} ended (budget used up); reset "
-                "them first, e.g. reset(options={'reset_mask': mask})"
-            )
+    def _ended(self) -> tuple[np.ndarray, str]:
+        """The budget used up, or (with ``max_episode_steps``) truncated by the time limit."""
+        truncated, why = super()._ended()
+        spent = self._core.steps_left <= 0
+        if spent.any() and truncated.any():
+            why = f"budget used up, or {why}"
+        elif spent.any():
+            why = "budget used up"
+        return spent | truncated, why
 
     def _terminated(self) -> np.ndarray:
         return self._core.steps_left == 0

@@ -329,13 +329,16 @@ def test_evaluate_checks_everything_before_the_search(monkeypatch, change, words
         (["--out", "{tmp}/missing/r.json"], "does not exist"),
     ],
 )
-def test_evaluate_cli_refuses_bad_arguments_before_any_work(tmp_path, monkeypatch, argv, words):
+def test_evaluate_cli_refuses_bad_arguments_before_any_work(
+    tmp_path, monkeypatch, capsys, argv, words
+):
     import agents.evaluate as E
 
     monkeypatch.setattr(E, "load_policy", lambda *a, **k: pytest.fail("loaded the model first"))
     with pytest.raises(SystemExit) as e:
         E.main([str(MODELS[0]), *(a.format(tmp=tmp_path) for a in argv)])
-    assert str(e.value.code).startswith("agents.evaluate: ") and words in str(e.value.code)
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and err.startswith("agents.evaluate: ") and words in err
 
 
 @pytest.mark.skipif(not MODELS, reason="no committed models")
@@ -353,7 +356,7 @@ def test_evaluate_json_is_strict_with_one_episode(tmp_path, capsys):
     assert np.isfinite(res["policies"]["ppo"]["mean_return"])
 
 
-def test_plots_check_the_models_before_drawing(tmp_path):
+def test_plots_check_the_models_before_drawing(tmp_path, capsys):
     from agents.plots import main
 
     if not MODELS:
@@ -362,7 +365,8 @@ def test_plots_check_the_models_before_drawing(tmp_path):
         (tmp_path / f"m{suffix}").write_bytes(MODELS[0].with_suffix(suffix).read_bytes())
     with pytest.raises(SystemExit) as e:
         main([str(tmp_path / "m.safetensors"), "--out", str(tmp_path / "figs")])
-    assert "m.eval.json" in str(e.value.code) and not (tmp_path / "figs").exists()
+    assert e.value.code == 2 and "m.eval.json" in capsys.readouterr().err
+    assert not (tmp_path / "figs").exists()
 
 
 # ---------------------------------------------------------------------------------------------

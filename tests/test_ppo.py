@@ -249,7 +249,9 @@ def test_the_committed_models_commands_parse_back_to_their_arguments(stem):
     else:
         cls, recorded = P.Args, meta["hyperparams"]
     argv = shlex.split(meta["command"])[3:]  # after "python -m agents.X"
-    assert dataclasses.asdict(_cli.parse_args(cls, argv, "prog", "d")) == recorded
+    parsed = dataclasses.asdict(_cli.parse_args(cls, argv, "prog", "d"))
+    parsed.pop("force")  # how existing outputs are treated, not what the run is: not recorded
+    assert parsed == recorded
 
 
 @pytest.mark.parametrize("size", sorted(MODELS))

@@ -395,9 +395,10 @@ def test_cli_rejects_bad_arguments(argv, message, capsys):
     assert message in capsys.readouterr().err
 
 
-def test_cli_refuses_a_foreign_out_file(tmp_path):
+def test_cli_refuses_a_foreign_out_file(tmp_path, capsys):
     bad = tmp_path / "x.json"
     bad.write_text('{"a": 1}')
-    with pytest.raises(SystemExit, match="not a results file"):
+    with pytest.raises(SystemExit) as e:
         R.main(["--lx", "4", "--ly", "4", "--seeds", "0:2", "--policies", "noop", "--out",
                 str(bad)])  # fmt: skip
+    assert e.value.code == 2 and "not a results file" in capsys.readouterr().err

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -12,7 +11,7 @@ import numpy as np
 from .. import kernels as K
 from ..config import ModelConfig
 from .plan import SCALARS, EnsemblePlan, plan_ensemble
-from .storage import _read_meta
+from .storage import _read_meta, check_path
 
 
 def check_checkpoint_every(checkpoint_every):
@@ -54,7 +53,7 @@ def read_checkpoint_meta(path: str | os.PathLike) -> dict[str, Any]:
     """The validated metadata of a checkpoint, read without its arrays: ``plan`` (a dict),
     ``batch_size``, ``next_lo``, ``current``, ``command``, ``checkpoint_every`` (None when the
     writer no longer checkpointed) and ``info`` (``run_ensemble``'s ``checkpoint_info``)."""
-    path = Path(path)
+    path = check_path(path, "checkpoint")
     meta = _read_meta(path, CHECKPOINT_FORMAT, "checkpoint")
     chk = _Check(f"{path}: checkpoint")
     unknown = sorted(set(meta) - _CHECKPOINT_KEYS)

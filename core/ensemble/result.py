@@ -15,7 +15,7 @@ import numpy as np
 from ..config import ModelConfig
 from .checkpoint import _Check, _check_data
 from .plan import plan_ensemble
-from .storage import FORMAT, atomic_savez, read_npz
+from .storage import FORMAT, atomic_savez, check_path, read_npz
 
 
 @dataclass
@@ -181,9 +181,10 @@ def load_result(path: str | os.PathLike) -> EnsembleResult:
 
     The file is validated before use: its plan through ``plan_ensemble`` (the same code as a
     fresh run) and every array's name, shape, dtype and range (``_check_data``). A corrupt,
-    foreign or edited file is a ``ValueError`` naming the file and the field.
+    foreign or edited file is a ``ValueError`` naming the file and the field; anything but a
+    regular file (a FIFO, a device) is refused before it is opened for reading.
     """
-    path = Path(path)
+    path = check_path(path, "result")
     if path.is_dir():
         path = path / "result.npz"
     arrays, meta = read_npz(path, FORMAT, "result")

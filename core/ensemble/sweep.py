@@ -23,15 +23,20 @@ Config file (TOML)::
 
 Every value is checked before anything runs; a bad one is a ``ValueError`` naming the file and
 the key (``s.toml: grid.lx = inf: lx must be a finite whole number >= 1, got inf``). An empty
-``[grid]`` or an empty list is an error. The output folder is locked for the whole sweep
-(``core.ensemble.output_lock``), and every chunk read back is validated against its plan.
+``[grid]`` or an empty list is an error. A grid of more than ``MAX_POINTS`` points is refused
+at once, before any point is checked (checking takes about 0.1 ms a point), unless the cap is
+lifted (``max_points=None``, ``shearband sweep --force``). The output folder is locked for the
+whole sweep (``core.ensemble.output_lock``), and every chunk read back is validated against
+its plan.
 """
 
 from __future__ import annotations
 
 import itertools
+import math
 import os
 import re
+import stat
 import sys
 import tomllib
 import warnings
@@ -54,6 +59,7 @@ from ..config import (
     check_whole,
 )
 from .checkpoint import _Check, _check_data
+from .estimate import format_duration, plan_seconds
 from .plan import (
     DEFAULT_OBSERVABLES,
     MAX_SAMPLES,
@@ -72,7 +78,7 @@ from .runner import (
     check_run_memory,
     memory_parts,
 )
-from .storage import atomic_savez, output_lock, read_npz
+from .storage import _not_regular, atomic_savez, check_path, output_lock, read_npz
 
 CHUNK_FORMAT = "shearband-chunk-1"
 
@@ -81,6 +87,16 @@ CHUNK_FORMAT = "shearband-chunk-1"
 
 
 _CONFIG_FIELDS = {f.name for f in fields(ModelConfig)}
+
+#: The most points a grid may have unless the cap is lifted (``--force``): 10,000 points are
+#: checked in about a second; a million took minutes before a word was printed.
+MAX_POINTS = 10_000
+
+#: The largest sweep file read (a TOML file of more is not a sweep file).
+MAX_SWEEP_FILE_BYTES = 16 << 20
+
+#: Seconds to check one grid point (``plan_ensemble`` and ``ModelConfig``), for the estimate.
+_CHECK_SECONDS = 1e-4
 
 
 _SWEEP_KEYS = {"steps", "steps_per_ly", "samples", "chunk", "observables", "grid", "name"}
@@ -159,8 +175,14 @@ class Sweep:
             raise ValueError("the grid gives two points the same name; list each value once")
 
     @classmethod
-    def from_dict(cls, d: dict[str, Any]) -> Sweep:
-        """A sweep from its TOML table, checked value by value: every message names its key."""
+    def from_dict(
+        cls, d: dict[str, Any], *, max_points: int | None | str = "default", announce=None
+    ) -> Sweep:
+        """A sweep from its TOML table, checked value by value: every message names its key.
+
+        A grid of more than ``max_points`` points (default ``MAX_POINTS``; None: no cap) is a
+        ValueError with its count, at once; ``announce(n)`` is called with the count before
+        the points are checked."""
         check_keys(d, _SWEEP_KEYS, "sweep")
         if "grid" not in d:
             raise ValueError("grid is missing: add a [grid] table of ModelConfig fields to sweep")
@@ -198,6 +220,18 @@ class Sweep:
             raise ValueError(f"name = {d['name']!r}: must be a string")
         keys = sorted(grid)
         values = [_grid_values(k, grid[k]) for k in keys]
+        n = math.prod(len(v) for v in values)
+        cap = MAX_POINTS if max_points == "default" else max_points
+        if cap is not None and n > cap:
+            sizes = " x ".join(f"{k}: {len(v)}" for k, v in zip(keys, values, strict=True))
+            raise ValueError(
+                f"the grid has {n:,} points ({sizes} values), more than the cap of {cap:,} "
+                f"points (docs/reliability.md); checking them alone would take about "
+                f"{format_duration(n * _CHECK_SECONDS)}: split the sweep or sweep fewer "
+                f"values, or pass --force to run it anyway"
+            )
+        if announce is not None:
+            announce(n)
         points = []
         for combo in itertools.product(*values):
             p = {k: v for k, (_, v) in zip(keys, combo, strict=True)}
@@ -217,18 +251,39 @@ class Sweep:
         return cls(points, chunk, d)
 
     @classmethod
-    def from_file(cls, path: str | os.PathLike) -> Sweep:
+    def from_file(
+        cls, path: str | os.PathLike, *, max_points: int | None | str = "default", announce=None
+    ) -> Sweep:
+        """``from_dict`` of a TOML file: a regular file or a pipe (``<(...)``) of at most
+        ``MAX_SWEEP_FILE_BYTES``; a folder, a device or a socket is refused unread."""
+        path = check_path(path, "the sweep file")
         try:
+            mode = os.stat(path).st_mode
+            if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode)):
+                raise _not_regular(path, "sweep file", mode)
             with open(path, "rb") as f:
-                d = tomllib.load(f)
+                raw = f.read(MAX_SWEEP_FILE_BYTES + 1)
+            if len(raw) > MAX_SWEEP_FILE_BYTES:
+                raise ValueError(
+                    f"{path}: larger than {MAX_SWEEP_FILE_BYTES >> 20} MiB; not a sweep file"
+                )
+            d = tomllib.loads(raw.decode())
         except tomllib.TOMLDecodeError as e:
             raise ValueError(f"{path}: not valid TOML: {e}") from None
         except UnicodeDecodeError:
             raise ValueError(f"{path}: not valid TOML (not UTF-8 text)") from None
         try:
-            return cls.from_dict(d)
+            return cls.from_dict(d, max_points=max_points, announce=announce)
         except ValueError as e:
             raise ValueError(f"{path}: {e}") from None
+
+    def seconds(self, cores: int = 1) -> float:
+        """Estimated seconds of every point on ``cores`` cores (``core.ensemble.estimate``)."""
+        return sum(plan_seconds(p, 1) for p in self.points) / max(1, cores)
+
+    def site_steps(self) -> int:
+        """Lattice sites x steps x samples, over every point."""
+        return sum(p.steps * p.samples * p.config.n_elements for p in self.points)
 
     def tasks(self, n_workers: int = 1) -> list[tuple[EnsemblePlan, int, int]]:
         out = []
@@ -291,7 +346,7 @@ def run_sweep(
     locked for the whole sweep (``output_lock``: one process per output folder), and the
     memory the sweep holds here is checked before anything is allocated.
     """
-    out = Path(out)
+    out = check_path(out, "out")
     command = command if command is not None else " ".join(sys.argv)
     if client is None:
         threads = _check_threads(threads)

@@ -15,7 +15,36 @@ import sys
 
 from core import __version__
 from core.config import count_arg
-from core.ensemble import MAX_WORKERS
+from core.ensemble import MAX_WORKERS, WriteError
+
+
+def path_arg(value: str) -> str:
+    """An argparse ``type=`` for a path: an empty or blank one (``--out ''``, which would mean
+    the current folder) or one with a NUL byte is argparse's usage error at parse time."""
+    if not value.strip():
+        raise argparse.ArgumentTypeError(
+            f"must be a path, got an empty one ({value!r}, which would mean the current folder)"
+        )
+    if "\0" in value:
+        raise argparse.ArgumentTypeError(f"a path cannot contain a NUL byte, got {value!r}")
+    return value
+
+
+def seconds_arg(maximum: float):
+    """An argparse ``type=`` for a number of seconds in ``(0, maximum]`` (not NaN)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            v = None
+        if v is None or not 0 < v <= maximum:
+            raise argparse.ArgumentTypeError(
+                f"must be a number of seconds in (0, {maximum:g}], got {text!r}"
+            )
+        return v
+
+    return parse
 
 
 def add_dask_options(p, cluster_help: str, scheduler_help: str, workers_help: str) -> None:
@@ -52,6 +81,8 @@ class CommandError(SystemExit):
 
 
 def _os_message(e: OSError) -> str:
+    if isinstance(e, WriteError):  # "cannot write FILE: reason", FILE being the user's
+        return str(e)
     if e.filename is not None and e.strerror:
         return f"{e.filename}: {e.strerror}"
     return str(e) or type(e).__name__

@@ -9,6 +9,7 @@ import shlex
 from core.config import count_arg
 from core.ensemble import atomic_write_text, output_lock
 from shearband.bench import MAX_SEED, PRESETS, pareto, run_bench, table
+from shearband.cli import path_arg
 
 
 def add_parser(sub) -> None:
@@ -23,7 +24,7 @@ def add_parser(sub) -> None:
     p.add_argument(
         "--seed", type=count_arg(0, MAX_SEED), default=0, help=f"base seed in [0, {MAX_SEED}]"
     )
-    p.add_argument("--out", default="runs/bench", help="output directory")
+    p.add_argument("--out", type=path_arg, default="runs/bench", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_cli)
 

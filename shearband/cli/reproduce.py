@@ -13,7 +13,7 @@ from pathlib import Path
 
 from core.config import count_arg
 from core.ensemble import MAX_WORKERS, open_client
-from shearband.cli import add_dask_options
+from shearband.cli import add_dask_options, path_arg
 from shearband.reproduce import MAX_SEED, PRESETS, TARGETS, Context, reproduce, resolve
 
 
@@ -39,9 +39,17 @@ def add_parser(sub) -> argparse.ArgumentParser:
         help="quick: minutes on 2 cores; paper: the paper's sizes (a cluster); "
         "tiny: a smoke test (default: quick)",
     )
-    p.add_argument("--out", default=None, help="output directory (default: runs/reproduce/PRESET)")
     p.add_argument(
-        "--threads", type=count_arg(1), default=None, help="cores to use, >= 1 (default: all)"
+        "--out",
+        type=path_arg,
+        default=None,
+        help="output directory (default: runs/reproduce/PRESET)",
+    )
+    p.add_argument(
+        "--threads",
+        type=count_arg(1, MAX_WORKERS),
+        default=None,
+        help=f"cores to use, 1 to {MAX_WORKERS} (default: all)",
     )
     p.add_argument(
         "--seed",

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import shlex
 import time
 import typing
@@ -21,15 +22,21 @@ from core.ensemble import (
     OBSERVABLES,
     atomic_write_text,
     check_checkpoint_every,
+    check_horizon,
     checkpoint_progress,
     load_result,
+    open_regular,
     output_lock,
     plan_ensemble,
+    plan_seconds,
     prepare_run,
     read_checkpoint_meta,
+    read_text_file,
     resume_ensemble,
     run_ensemble,
 )
+from core.ensemble.estimate import about, rate_text, run_seconds
+from shearband.cli import path_arg
 
 ROLLOUT_OBSERVABLES = (
     "avrho",
@@ -45,6 +52,9 @@ HIER_OBSERVABLES = ("avrho", "band_density", "hamming", "hamming_hist")
 
 CHECKPOINT = "checkpoint.npz"
 
+#: The entries of config.json (and of a checkpoint's ``info``) that say which run it is.
+RUN_KEYS = ("config", "steps", "samples", "seed", "observables")
+
 
 def _rollout(args: argparse.Namespace) -> int:
     if args.resume is not None:
@@ -58,6 +68,22 @@ def _rollout(args: argparse.Namespace) -> int:
     plan = plan_ensemble(config, steps, args.samples, args.seed, obs, snapshot_times=snap_times)
     threads, batch_size = prepare_run(plan, threads=args.threads)
     every = check_checkpoint_every(args.checkpoint_every)
+    cores = threads or _max_threads()
+    seconds = plan_seconds(plan, cores)
+    size = (
+        f"{plan.samples} samples x {plan.steps} steps of {config.ly} x {config.lx} = "
+        f"{plan.samples * plan.steps * config.n_elements:.3g} site-steps"
+    )
+    print(
+        f"estimate: {size}: {about(seconds)} on {cores} core(s) ({rate_text()})",
+        flush=True,
+    )
+    check_horizon(
+        seconds,
+        f"this run ({size} on {cores} core(s))",
+        args.force,
+        "reduce --steps, --samples, --lx or --ly (--force also replaces what --out holds)",
+    )
     command = shlex.join(["shearband", *args.argv])
     info = {
         "config": config.to_dict(),
@@ -73,7 +99,8 @@ def _rollout(args: argparse.Namespace) -> int:
     out = Path(args.out)
     with output_lock(out, command):
         ckpt = out / CHECKPOINT
-        if ckpt.exists() and not args.force:
+        if os.path.lexists(ckpt) and not args.force:
+            open_regular(ckpt, "checkpoint").close()  # a FIFO is named, never read
             raise ValueError(
                 f"{ckpt} holds an interrupted run ({_progress_text(ckpt)}); "
                 f"`shearband rollout --resume {out}` continues it, --force discards it and "
@@ -109,10 +136,69 @@ def _rollout(args: argparse.Namespace) -> int:
 def _progress_text(ckpt: Path) -> str:
     try:
         done, total = checkpoint_progress(read_checkpoint_meta(ckpt))
-    except (ValueError, KeyError, TypeError):
+    except ValueError as e:
+        return f"unreadable: {e}"
+    except (KeyError, TypeError):
         return "unreadable"
     pct = 100.0 * done / total if total else 100.0
     return f"{done} of {total} sample-steps done, {pct:.1f} %"
+
+
+def _identity(meta: dict) -> dict:
+    """What says which run a checkpoint holds: its CLI ``info`` (the entries config.json
+    holds), else its plan."""
+    info = meta["info"] or {}
+    if all(k in info for k in RUN_KEYS):
+        return {k: info[k] for k in RUN_KEYS}
+    plan = meta["plan"]
+    return {k: plan.get(k) for k in ("config", "steps", "samples", "seed")}
+
+
+def _differences(a: dict, b: dict) -> list[tuple[str, object, object]]:
+    """``(key, a's value, b's value)`` where ``a`` and ``b`` differ (``config.lx`` for the
+    fields of ``config``)."""
+    out = []
+    for k in b:
+        x, y = a.get(k), b[k]
+        if k == "config" and isinstance(x, dict) and isinstance(y, dict):
+            out += [(f"config.{f}", x.get(f), y.get(f)) for f in y if x.get(f) != y.get(f)]
+            out += [(f"config.{f}", x[f], None) for f in x if f not in y]
+        elif x != y:
+            out.append((k, x, y))
+    return out
+
+
+def _two_runs(first: str, second: str, diff, todo: str) -> ValueError:
+    shown = "; ".join(f"{k}: {x!r} in {Path(first).name}, {y!r} in the checkpoint"
+                      for k, x, y in diff[:4])  # fmt: skip
+    return ValueError(
+        f"{first} and {second} describe different runs ({shown}); a folder holds one run, so "
+        f"neither is resumed nor changed: {todo}"
+    )
+
+
+def _check_one_run(out: Path, ckpt: Path, meta: dict) -> bool:
+    """True when config.json is to be restored from the checkpoint (missing, broken, not a
+    regular file, or not a run's record); a ValueError when config.json and the checkpoint
+    describe different runs (a checkpoint copied from another run's folder)."""
+    record = out / "config.json"
+    try:
+        cfg = json.loads(read_text_file(record, "run record (config.json)"))
+    except (OSError, ValueError):
+        return True
+    if not isinstance(cfg, dict) or not all(k in cfg for k in ("config", "steps", "samples")):
+        return True
+    diff = _differences(cfg, _identity(meta))
+    if diff:
+        raise _two_runs(
+            str(record),
+            str(ckpt),
+            diff,
+            f"to resume the checkpoint's run, move {CHECKPOINT} into a folder of its own and "
+            f"resume there (config.json is then restored from it); to keep this folder's run, "
+            f"move {CHECKPOINT} away",
+        )
+    return False
 
 
 def _resume(args: argparse.Namespace) -> int:
@@ -123,22 +209,34 @@ def _resume(args: argparse.Namespace) -> int:
     with output_lock(out, command):
         ckpt = out / CHECKPOINT
         done = out / "result.npz"
-        if done.exists():
-            load_result(done)  # a result that cannot be read is an error, not "complete"
-            if ckpt.exists():  # left by a crash between writing the result and removing it
-                ckpt.unlink()
+        if os.path.lexists(done):
+            result = load_result(done)  # a result that cannot be read is an error
+            if os.path.lexists(ckpt):  # a crash between writing the result and removing it?
+                meta = read_checkpoint_meta(ckpt)
+                plan = meta["plan"]
+                mine = {"config": result.config.to_dict(), "steps": result.steps,
+                        "samples": result.samples, "seed": result.seed,
+                        "observables": result.meta.get("observables")}  # fmt: skip
+                diff = _differences(mine, {k: plan.get(k) for k in mine})
+                if diff:
+                    raise _two_runs(
+                        str(done),
+                        str(ckpt),
+                        diff,
+                        f"the checkpoint is kept; move {CHECKPOINT} into a folder of its own "
+                        f"to resume its run there",
+                    )
+                ckpt.unlink()  # the same run: the result supersedes it
             print(f"{out}: the run is complete ({done}); nothing to resume")
             return 0
-        if not ckpt.exists():
+        if not os.path.lexists(ckpt):
             raise ValueError(f"no {CHECKPOINT} in {out}: nothing to resume")
         meta = read_checkpoint_meta(ckpt)  # the checkpoint alone suffices
         info = meta["info"] or {}
-        try:
-            json.loads((out / "config.json").read_text())
-        except (OSError, ValueError):
-            if info:
-                atomic_write_text(out / "config.json", json.dumps(info, indent=2) + "\n")
-                print(f"{out}/config.json was missing or broken: restored from {ckpt}")
+        if _check_one_run(out, ckpt, meta) and info:
+            atomic_write_text(out / "config.json", json.dumps(info, indent=2) + "\n")
+            print(f"{out}/config.json was missing or broken: restored from {ckpt}")
+        _resume_estimate(out, meta, args.threads)
         t0 = time.perf_counter()
         result = resume_ensemble(
             ckpt,
@@ -147,6 +245,22 @@ def _resume(args: argparse.Namespace) -> int:
             progress=not args.quiet,
         )
         return _finish(out, result, time.perf_counter() - t0, info.get("plots", True))
+
+
+def _resume_estimate(out: Path, meta: dict, threads: int | None) -> None:
+    done, total = checkpoint_progress(meta)
+    try:
+        config = ModelConfig.from_dict(meta["plan"]["config"])
+    except (ValueError, TypeError, KeyError):
+        return  # resume_ensemble says what is wrong with the plan
+    cores = threads or _max_threads()
+    left = run_seconds((total - done) * config.n_elements, total - done, cores)
+    pct = 100.0 * done / total if total else 100.0
+    print(
+        f"resuming {out}: {done:,} of {total:,} sample-steps done ({pct:.1f} %); "
+        f"{about(left)} left on {cores} core(s) ({rate_text()})",
+        flush=True,
+    )
 
 
 def _finish(out: Path, result, elapsed: float, plots: bool) -> int:
@@ -257,11 +371,12 @@ def add_parser(sub) -> None:
         default=None,
         help="cores to use (default: all)",
     )
-    r.add_argument("--out", default="runs/rollout", help="output directory")
+    r.add_argument("--out", type=path_arg, default="runs/rollout", help="output directory")
     r.add_argument(
         "--force",
         action="store_true",
-        help="overwrite an existing result, or discard an interrupted run's checkpoint",
+        help="overwrite an existing result, or discard an interrupted run's checkpoint; start "
+        "a run estimated to take longer than the horizon (30 days, docs/reliability.md)",
     )
     r.add_argument("--no-plots", action="store_true", help="skip the figures")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -275,6 +390,7 @@ def add_parser(sub) -> None:
     )
     r.add_argument(
         "--resume",
+        type=path_arg,
         default=None,
         metavar="DIR",
         help="continue the interrupted rollout in DIR from its checkpoint alone (other model "
