@@ -253,12 +253,14 @@ def test_committed_model_loads_and_replays_its_evaluation(model):
 @pytest.mark.parametrize("model", MODELS, ids=[m.stem for m in MODELS])
 def test_committed_model_reproduces_all_the_committed_ppo_returns(model):
     # The committed evaluation was made with the SB3 zips before their conversion; the converted
-    # model replays all of its held-out episodes in the same vector env (the same batch, so the
-    # same float rounding): equal returns on this machine, to 1e-9 on another CPU.
+    # model replays all of its held-out episodes in the same vector env (the same batch). On the
+    # CPU that made it the returns are equal; on another CPU the network's float32 rounding
+    # (other BLAS kernels) moves them by up to ~1e-6 relative (measured: 7e-7 on this project's
+    # 2-core machine, 63 of 100 episodes). A different policy would move them by far more.
     ev = json.loads(Path(str(model.with_suffix("")) + ".eval.json").read_text())
     pol = load_policy(model)
     res = B.rollout({"ppo": pol}, range(*ev["seeds"]), pol.env["kwargs"], ev["max_episode_steps"])
-    np.testing.assert_allclose(res["ppo"].returns, ev["policies"]["ppo"]["returns"], rtol=1e-9)
+    np.testing.assert_allclose(res["ppo"].returns, ev["policies"]["ppo"]["returns"], rtol=1e-5)
 
 
 @pytest.mark.skipif(not MODELS, reason="no committed models")
