@@ -26,13 +26,13 @@ from agents.baselines import noop, rollout, schedule
 from agents.evaluate import check_policy
 from agents.policy_io import LoadedPolicy, load_policy, loads_strict
 from core.ensemble.storage import atomic_path
+from core.plotting import density_map, draw_band, pyplot
 from shear_env.checks import (
     MAX_EPISODES,
     MAX_SEED,
     check_output_dir,
     refuse_existing,
 )
-from shear_env.plotting import density_map, draw_band, pyplot
 from shear_env.policies import ConstantRange
 
 COLORS = {"ppo": "C0", "noop": "C3", "best_constant": "C2", "schedule": "C1", "random": "C7"}

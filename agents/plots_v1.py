@@ -22,8 +22,8 @@ import agents
 from agents import _cli
 from agents.evaluate import parse_seeds
 from agents.plots import save_figure
+from core.plotting import pyplot
 from shear_env.checks import check_output_dir, refuse_existing
-from shear_env.plotting import pyplot
 
 NAMES = ("ppo", "greedy", "planner")
 COLORS = {"ppo": "C0", "greedy": "C1", "planner": "C2"}

@@ -70,6 +70,7 @@ import torch
 from torch import nn
 
 from core.ensemble.storage import atomic_write_bytes
+from core.strict_json import dumps_strict, json_safe
 
 FORMAT = "shearband-policy"
 FORMAT_VERSION = 1
@@ -203,32 +204,6 @@ def loads_strict(text: str | bytes) -> Any:
     if bad is not None:
         raise ValueError(f"not strict JSON at {bad[0]}: {bad[1]}")
     return doc
-
-
-def dumps_strict(obj: Any, indent: int | None = 1) -> str:
-    """``json.dumps`` of strict JSON only: a ValueError for ``NaN``, infinities, non-JSON types."""
-    try:
-        return json.dumps(obj, indent=indent, allow_nan=False)
-    except (TypeError, ValueError) as e:
-        raise ValueError(f"not strict JSON: {e}") from None
-
-
-def json_safe(obj: Any) -> Any:
-    """``obj`` with every non-finite float (``NaN``, infinities) replaced by ``None``, numpy
-    scalars and arrays as Python values, tuples as lists: ready for ``dumps_strict``."""
-    if isinstance(obj, dict):
-        return {k: json_safe(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [json_safe(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return json_safe(obj.tolist())
-    if isinstance(obj, np.bool_):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        return float(obj) if math.isfinite(obj) else None
-    return obj
 
 
 def _canonical(obj: Any) -> bytes:

@@ -689,7 +689,7 @@ def _power_figure(plt, d: dict[str, Any], lxs: list[str]) -> Path:
 
 
 def cmd_figures(args: argparse.Namespace) -> list[Path]:
-    from shear_env.plotting import pyplot
+    from core.plotting import pyplot
 
     plt = pyplot()
     d = json.loads((ROOT / args.out).read_text())

@@ -45,6 +45,7 @@ from core import __version__
 from core.batch import BatchState
 from core.config import MAX_SIDE, count_arg
 from core.ensemble.storage import atomic_write_text
+from core.strict_json import json_safe
 
 from . import _lookahead as LA
 from .checks import check_output, check_output_dir, check_seed_range
@@ -871,22 +872,6 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
-def _strict(obj: Any) -> Any:
-    """``obj`` with arrays as lists and NaN/inf as None (strict JSON)."""
-    if isinstance(obj, dict):
-        return {str(k): _strict(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_strict(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _strict(obj.tolist())
-    if isinstance(obj, np.integer | np.bool_):
-        return obj.item()
-    if isinstance(obj, float | np.floating):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj
-
-
 PER_EPISODE = ("return", "cost", "dead_time", "normalised")
 CONDITIONS = ("rho_init", "stress_limit", "upper_bound")
 
@@ -916,7 +901,7 @@ def dumps(obj: Any, indent: int = 1, _level: int = 0) -> str:
 
 
 def _key(d: dict[str, Any]) -> str:
-    return json.dumps(_strict(d), sort_keys=True)
+    return json.dumps(json_safe(d), sort_keys=True)
 
 
 def _command(argv: Sequence[str]) -> str:
@@ -973,7 +958,7 @@ def format_table(run: dict[str, Any]) -> str:
     ub = next(iter(run["summary"]["policies"].values()), {}).get("upper_bound")
     lines.append(f"{'upper bound':<14}{_fmt(ub):>18}")
     for name, p in run.get("tuned_params", {}).items():
-        lines.append(f"tuned {name}: {json.dumps(_strict(p))}")
+        lines.append(f"tuned {name}: {json.dumps(json_safe(p))}")
     return "\n".join(lines)
 
 
@@ -1076,7 +1061,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "per_seed": _per_seed(results),
         "trace": {name: res["trace"] for name, res in results.items() if "trace" in res},
     }
-    run = _strict(run)
+    run = json_safe(run)
     if args.json:  # stdout holds the JSON alone; the table goes to the log (stderr)
         log.info("%s", format_table(run))
         print(json.dumps(run, allow_nan=False))
@@ -1087,7 +1072,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         data["runs"][rkey] = run
         data["version"] = __version__
         try:  # atomically: a failed write keeps the previous file
-            atomic_write_text(out_path, dumps(_strict(data)) + "\n")
+            atomic_write_text(out_path, dumps(json_safe(data)) + "\n")
         except OSError as e:
             if not args.json:  # nothing computed is lost: the run goes to stdout instead
                 print(json.dumps(run, allow_nan=False))

@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from core import EnsembleResult
-from shear_env.plotting import density_map, pyplot
+from core.plotting import density_map, pyplot
 
 
 def _loglog(

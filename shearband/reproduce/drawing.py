@@ -1,11 +1,11 @@
 """What every figure shares: a colour ramp, log-log axes and where its PNG goes. Figures are
-drawn with ``shear_env.plotting.pyplot()`` (matplotlib without a display)."""
+drawn with ``core.plotting.pyplot()`` (matplotlib without a display)."""
 
 from __future__ import annotations
 
 from pathlib import Path
 
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .runs import Context
 

@@ -10,7 +10,7 @@ import numpy as np
 
 from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .drawing import palette, save_png
 from .estimators import rounded

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .drawing import finish_loglog, palette, save_png
 from .estimators import increasing, interp_loglog, log_binned, raw_curve, rounded, spread

@@ -12,7 +12,7 @@ from core.batch import sample_seeds
 from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
 from core.model import ShearModel
-from shear_env.plotting import density_map, pyplot
+from core.plotting import density_map, pyplot
 
 from .drawing import errorbars, finish_loglog, palette, save_png
 from .estimators import (

@@ -14,7 +14,7 @@ import numpy as np
 
 from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .drawing import finish_loglog, palette, save_png
 from .estimators import interp_loglog, loglog_slope, rounded, window_mean_d

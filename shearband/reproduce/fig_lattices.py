@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .drawing import loglog_axes, save_png
 from .estimators import (

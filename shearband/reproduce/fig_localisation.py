@@ -12,7 +12,7 @@ import numpy as np
 
 from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from . import localisation as loc
 from .drawing import finish_loglog, palette, save_png

@@ -15,7 +15,7 @@ import numpy as np
 
 from core.config import ModelConfig
 from core.ensemble import EnsemblePlan, EnsembleResult
-from shear_env.plotting import pyplot
+from core.plotting import pyplot
 
 from .drawing import errorbars, palette, save_png
 from .estimators import interp_loglog, log_binned, rounded

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 import shlex
 import time
 from collections.abc import Callable
@@ -14,11 +13,11 @@ from pathlib import Path
 from typing import Any
 
 import numba
-import numpy as np
 
 from core import __version__
 from core.config import MAX_SIDE, check_whole
 from core.ensemble import atomic_write_text, output_lock
+from core.strict_json import dumps_strict, json_safe
 
 from .presets import PRESETS
 from .runs import MAX_SEED, Context, cost, obtain, run_as_sweep, saved_seconds
@@ -109,30 +108,17 @@ def _reproduce(ctx: Context, targets: list[Target], client, durable: bool) -> di
             "png": [p.name for p in pngs],
             "runs": [p.name for p in runs],
             "run_seconds_this_call": round(t1 - t0, 2),
-            "metrics": m,
+            "metrics": json_safe(m),
         }
         allm["targets"][t.name] = entry
         for p in pngs:
             log(f"  wrote {p}")
     allm["last_call_seconds"] = round(time.perf_counter() - t_start, 1)
     allm["run_seconds_total"] = round(saved_seconds(ctx, plan(list(TARGETS), ctx)), 1)
-    atomic_write_text(mpath, json.dumps(_jsonable(allm), indent=1) + "\n")
+    atomic_write_text(mpath, dumps_strict(json_safe(allm), indent=1) + "\n")
     _write_summary(out, allm)
     log(f"wrote {mpath} and {out / 'summary.md'} ({allm['last_call_seconds']} s)")
     return allm
-
-
-def _jsonable(x):
-    """``x`` with string keys, numpy scalars as Python ones and non-finite floats as None."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, list | tuple):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, np.generic):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    return x
 
 
 def _write_summary(out: Path, allm: dict[str, Any]) -> None:
