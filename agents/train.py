@@ -66,8 +66,8 @@ from agents.policy_io import (
     model_paths,
     repo_path,
     save_policy,
-    sb3_policy_kwargs,
 )
+from agents.policy_sb3 import sb3_policy_kwargs
 from shear_env.checks import check_output, check_output_dir
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yml")
