@@ -305,12 +305,13 @@ def v1_tuned_params(env_kwargs: dict[str, Any], path: Path = V1_TUNED) -> dict[s
     """The reference solvers' tuned parameters for this env: from ``path`` (what
     ``python -m shear_env.reference --out`` cached for tuning seeds 0:64), else tuned now."""
     from shear_env import reference
+    from shear_env.reference_cli import run_key
 
     kw = {k: v for k, v in env_kwargs.items() if k not in ("lookahead", "band_channel")}
     cfg = {"env": ENV_ID_V1, "kwargs": kw, "tune_seeds": [V1_TUNE_SEEDS.start, V1_TUNE_SEEDS.stop]}
     if path.is_file():
         data = json.loads(path.read_text())
-        entry = data.get("tuned", {}).get(reference._key(cfg))
+        entry = data.get("tuned", {}).get(run_key(cfg))
         if entry and all(k in entry["params"] for k in reference.TUNED):
             return {"params": entry["params"], "source": repo_path(str(path))}
     bench = reference.Bench(ENV_ID_V1, kw)
