@@ -19,14 +19,14 @@ Every refusal is a ``ValueError`` saying what was wrong and what is allowed.
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Iterable
 from pathlib import Path
 
+from core.ensemble.plan import MAX_SEED  # the largest seed: seeds are int64 in numpy
+from core.ensemble.storage import probe_writable
+
 #: the most seeds (episodes) one range may hold: each is one lattice of one vector env
 MAX_EPISODES = 100_000
-#: the largest seed: seeds are int64 in numpy
-MAX_SEED = 2**63 - 1
 
 
 def check_seed_range(seeds: range, what: str = "seeds") -> range:
@@ -44,13 +44,6 @@ def check_seed_range(seeds: range, what: str = "seeds") -> range:
             "seeds (one episode, one lattice each); split the evaluation"
         )
     return seeds
-
-
-def _probe(folder: Path) -> None:
-    """Create and remove a file in ``folder`` (an OSError if that is impossible)."""
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".write-probe.", suffix=".tmp")
-    os.close(fd)
-    os.unlink(tmp)
 
 
 def _existing_ancestor(p: Path) -> Path:
@@ -110,7 +103,7 @@ def check_output(
     if not parent.is_dir():
         raise ValueError(f"{where}: {parent} is not a directory")
     try:
-        _probe(parent)
+        probe_writable(parent)
     except OSError as e:
         raise ValueError(f"{where}: no file can be created in {parent} ({_reason(e)})") from None
     return p
@@ -129,7 +122,7 @@ def check_output_dir(path: str | os.PathLike, what: str = "--out") -> Path:
     if not folder.is_dir():
         raise ValueError(f"{where}: {folder} is not a directory")
     try:
-        _probe(folder)
+        probe_writable(folder)
     except OSError as e:
         raise ValueError(f"{where}: no file can be created in {folder} ({_reason(e)})") from None
     return p

@@ -106,6 +106,14 @@ def read_text_file(path: str | os.PathLike, what: str, limit: int = 1 << 20) -> 
     return data.decode()
 
 
+def probe_writable(folder: str | os.PathLike) -> None:
+    """Create and remove a file in ``folder``; an ``OSError`` if no file can be created there.
+    A probe, not ``os.access``: root passes ``os.access`` even on a read-only file system."""
+    probe = Path(folder) / f".write-probe.{secrets.token_hex(8)}{_TMP_SUFFIX}"
+    os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
+    os.unlink(probe)
+
+
 def check_output_dir(directory: str | os.PathLike, what: str = "--out") -> Path:
     """Create ``directory`` (and its parents) or say clearly why it cannot be an output folder.
 
@@ -121,11 +129,8 @@ def check_output_dir(directory: str | os.PathLike, what: str = "--out") -> Path:
         raise ValueError(f"{what} {d}: a part of the path is a file, not a folder") from None
     except OSError as e:
         raise ValueError(f"{what} {d} cannot be created: {e.strerror or e}") from None
-    # a probe file, not os.access: root passes os.access even on a read-only file system
-    probe = d / f".write-probe.{secrets.token_hex(8)}{_TMP_SUFFIX}"
     try:
-        os.close(os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600))
-        os.unlink(probe)
+        probe_writable(d)
     except OSError as e:
         raise ValueError(
             f"{what} {d} is not writable by this user ({e.strerror or e}); choose another {what}"
