@@ -248,27 +248,9 @@ def _atomic_write(path, write) -> Path:
     The temporary file is created with mode ``0o666`` and the process's umask applied by the
     kernel (as ``open`` does), so the umask is never changed, not even for a moment.
     """
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}{_TMP_SUFFIX}")
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    except OSError as e:
-        raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
-    try:
-        with os.fdopen(fd, "wb") as f:
-            write(f)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException as e:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        if isinstance(e, OSError) and not isinstance(e, WriteError):
-            raise WriteError(e.errno, e.strerror or str(e), str(path)) from e
-        raise
-    fsync_dir(path.parent)
-    return path
+    with atomic_path(path, keep_suffix=False) as tmp, open(tmp, "xb") as f:  # 0o666 - umask
+        write(f)
+    return Path(path)
 
 
 def fsync_dir(directory: Path) -> None:
@@ -297,14 +279,16 @@ def atomic_write_bytes(path, data: bytes) -> Path:
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike):
+def atomic_path(path: str | os.PathLike, keep_suffix: bool = True):
     """A temporary path beside ``path`` for a library that writes a file by name (matplotlib,
     SB3): the same guarantees as ``_atomic_write``. It ends with ``path``'s suffix, which such
-    libraries read (``.NAME.<16 hex>.tmp.SUFFIX``); when the block ends without an exception
+    libraries read (``.NAME.<16 hex>.tmp.SUFFIX``; ``keep_suffix=False``: ``.NAME.<16 hex>.tmp``,
+    what ``remove_stale_tmp`` recognises); when the block ends without an exception
     the file is ``fsync``ed, renamed over ``path`` and the folder ``fsync``ed, otherwise it is
     removed. An ``OSError`` is a ``WriteError`` naming ``path``, never the temporary file."""
     path = Path(path)
-    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}{_TMP_SUFFIX}{path.suffix}")
+    suffix = path.suffix if keep_suffix else ""
+    tmp = path.with_name(f".{path.name}.{secrets.token_hex(8)}{_TMP_SUFFIX}{suffix}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as e:
@@ -318,7 +302,7 @@ def atomic_path(path: str | os.PathLike):
             os.close(fd)
         os.replace(tmp, path)
     except BaseException as e:
-        with contextlib.suppress(FileNotFoundError):
+        with contextlib.suppress(OSError):  # best effort: missing, or a read-only folder
             os.unlink(tmp)
         if isinstance(e, OSError) and not isinstance(e, WriteError):
             raise WriteError(e.errno, e.strerror or str(e), str(path)) from e

@@ -3,15 +3,14 @@
 from __future__ import annotations
 
 import argparse
-import contextlib
 import os
-import secrets
 import shutil
 import tempfile
 from pathlib import Path
 
 from core.config import format_bytes
-from core.ensemble import WriteError, atomic_write_bytes_from, fsync_dir, load_result
+from core.ensemble import WriteError, atomic_write_bytes_from, load_result
+from core.ensemble.storage import atomic_path
 from shearband.cli import path_arg
 
 #: The files of a run folder that an export never replaces (``--force`` or not).
@@ -98,24 +97,8 @@ def _write_netcdf(ds, engine: str, out: Path) -> None:
             f"{format_bytes(free)} free)",
             str(out),
         )
-    tmp = out.with_name(f".{out.name}.{secrets.token_hex(8)}.tmp")
-    try:
+    with atomic_path(out) as tmp:
         ds.to_netcdf(tmp, engine=engine)
-        fd = os.open(tmp, os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-        os.replace(tmp, out)
-    except OSError as e:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise WriteError(e.errno, e.strerror or str(e), str(out)) from e
-    except BaseException:
-        with contextlib.suppress(OSError):
-            tmp.unlink()
-        raise
-    fsync_dir(out.parent)
 
 
 def _export(args: argparse.Namespace) -> int:
