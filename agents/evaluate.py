@@ -31,8 +31,9 @@ the same seeds (common random numbers; the solvers' tuned parameters are read fr
 default condition distribution and, with ``--corners``, at the four corner conditions
 (``rho_init`` in {0, 0.3} x ``stress_limit`` in {0.45, 0.6}):
 
-    python -m agents.evaluate agents/models/ShearBand-v1_16x16.safetensors \
-        --seeds 100000:100200 --corners --out agents/models/ShearBand-v1_16x16.eval.json --force
+    python -m agents.evaluate agents/models/ShearBand-v1_16x16_greedyprior.safetensors \
+        --seeds 100000:100200 --corners --force \
+        --out agents/models/ShearBand-v1_16x16_greedyprior.eval.json
 
 Its JSON gives per condition set the return, normalised return, cost and dead-time fraction
 (mean and standard error) of every policy, the per-episode returns, PPO's paired differences

@@ -1,7 +1,7 @@
 """The ``ShearBand-v1`` figures of ``docs/rl.md``: learning curves, and the strategy PPO found.
 
-    python -m agents.plots_v1 agents/models/ShearBand-v1_16x16.safetensors \\
-        agents/models/ShearBand-v1_32x32.safetensors --out docs/figures --force
+    python -m agents.plots_v1 agents/models/ShearBand-v1_16x16_greedyprior.safetensors \\
+        agents/models/ShearBand-v1_32x32_greedyprior.safetensors --out docs/figures --force
 
 Writes ``rl_v1_learning_curves.png`` (each model's normalised return on its fixed evaluation
 seeds against env steps and against training wall time, with greedy's level),

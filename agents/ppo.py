@@ -30,7 +30,7 @@ Each run writes ``runs/agents/{env}__{exp}__{seed}__{time}/``: ``config.json`` (
 versions, seeds), ``command.txt``, ``curve.csv`` (the learning curve on the fixed evaluation
 seeds against env steps and wall time) and ``model.*`` (``agents.save_policy``; the best
 evaluation after at least one update, and ``model_final.*``). ``--save-model STEM`` also writes
-the best model to ``STEM.*`` (how ``agents/models/ShearBand-v1_*`` were made).
+the best model to ``STEM.*`` (how ``agents/models/ShearBand-v1_*_greedyprior`` were made).
 The network, its model-file kwargs and the expert term are ``agents.ppo_policy``;
 ``agents.load_policy`` calls its ``build_policy`` to rebuild a saved policy.
 """

@@ -38,7 +38,7 @@ from shear_env import ShearBandV1VectorEnv, ShearBandVectorEnv  # noqa: E402
 ROOT = Path(__file__).resolve().parents[1]
 MODELS = ROOT / "agents" / "models"
 V0_MODEL = MODELS / "ppo_16x16.safetensors"
-V1_MODEL = MODELS / "ShearBand-v1_16x16.safetensors"
+V1_MODEL = MODELS / "ShearBand-v1_16x16_greedyprior.safetensors"
 # the smallest committed pair (weights + JSON): the bit-flip scan's subject
 SMALLEST = min(
     MODELS.glob("*.safetensors"),

@@ -25,7 +25,7 @@ from shear_env import refresh_from_action  # noqa: E402
 from shear_env.v1 import LOOKAHEAD_VALUES, ShearBandV1VectorEnv  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-MODELS = {size: ROOT / "agents" / "models" / f"ShearBand-v1_{size}.safetensors"
+MODELS = {size: ROOT / "agents" / "models" / f"ShearBand-v1_{size}_greedyprior.safetensors"
           for size in ("16x16", "32x32")}  # fmt: skip
 
 # A tiny run: 8 x 8 lattices (budget 8), 4 lattices, 4 updates, evaluations on 4 seeds.
@@ -239,7 +239,9 @@ def test_the_command_line_reads_every_field_and_its_help(capsys):
     assert "the experiment's name, part of the run directory's name" in out
 
 
-@pytest.mark.parametrize("stem", ["ShearBand-v1_16x16", "ShearBand-v1_32x32", "ppo_16x16"])
+@pytest.mark.parametrize(
+    "stem", ["ShearBand-v1_16x16_greedyprior", "ShearBand-v1_32x32_greedyprior", "ppo_16x16"]
+)
 def test_the_committed_models_commands_parse_back_to_their_arguments(stem):
     meta = json.loads((ROOT / "agents" / "models" / f"{stem}.json").read_text())
     if stem.startswith("ppo_"):  # agents.train's (v0): its arguments are recorded in train
