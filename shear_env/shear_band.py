@@ -554,12 +554,10 @@ class _NativeVectorEnv(VectorEnv):
     def _observe(self, rewards: bool):
         return self._engine.observe(rewards=rewards)
 
-    def _check_steppable(self, pending: np.ndarray | None) -> None:
+    def _check_steppable(self) -> None:
         """Refuse a step of a sub-env whose episode ended and was not reset (``DISABLED``
-        autoreset; ``pending``: the sub-envs this step resets, NEXT_STEP)."""
+        autoreset; the other modes reset ended sub-envs themselves)."""
         ended, why = self._ended()
-        if pending is not None:
-            ended &= ~pending
         if ended.any():
             raise RuntimeError(
                 f"sub-env(s) {np.flatnonzero(ended).tolist()} ended ({why}); reset them first, "
@@ -695,7 +693,8 @@ class _NativeVectorEnv(VectorEnv):
         pending = None
         if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
             pending = self._autoreset.copy()
-        self._check_steppable(pending)
+        if self.autoreset_mode == AutoresetMode.DISABLED:  # otherwise ended sub-envs reset
+            self._check_steppable()
         if self.params.action_mode != "paper":
             eng.set_actions(check_actions(actions, self.num_envs))
         self._streams.next_rows(eng.u, skip=pending)
