@@ -18,13 +18,13 @@ demo: $(STAMP)
 	$(VENV)/bin/shearband rollout --out runs/demo
 
 test: $(STAMP)
-	$(PY) -m pytest -m "not slow" -q
+	$(PY) -m pytest -m "not slow" -q --durations=15
 
 test-all: $(STAMP)
 	$(PY) -m pytest -q
 
 test-slow: $(STAMP)
-	$(PY) -m pytest -m slow -q
+	$(PY) -m pytest -m slow -q --durations=15
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check .
