@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import time
+from typing import Literal, overload
 
 import numpy as np
 
@@ -134,9 +135,17 @@ class _Engine:
             self._t0 = time.perf_counter()
         self.state.advance(1, self.u, self.ab, parallel=self.parallel)
 
+    @overload
+    def observe(
+        self, rewards: Literal[True], record: bool = True
+    ) -> tuple[np.ndarray, np.ndarray, dict[str, np.ndarray]]: ...
+    @overload
     def observe(
         self, rewards: bool, record: bool = True
-    ) -> tuple[np.ndarray, np.ndarray | None, dict]:
+    ) -> tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]]: ...
+    def observe(
+        self, rewards: bool, record: bool = True
+    ) -> tuple[np.ndarray, np.ndarray | None, dict[str, np.ndarray]]:
         """Fresh observations ``(n, C, Ly, Lx)`` float32, the rewards since the last call (if
         ``rewards``) and the info arrays (see the env's docstring). ``record=False``: the
         caller does more parallel work and calls ``record_step()`` after it."""
@@ -233,8 +242,14 @@ class _UniformStreams:
     def view(self, i: int) -> _StreamView:
         return _StreamView(self, i)
 
+    def _gen(self, i: int) -> np.random.Generator:
+        gen = self.gens[i]
+        if gen is None:  # the envs seed a sub-env before its first draw
+            raise RuntimeError(f"sub-env {i} has no uniform stream; seed it first")
+        return gen
+
     def _refill(self, i: int) -> None:
-        self.gens[i].random(out=self.buf[i])
+        self._gen(i).random(out=self.buf[i])
         self.ptr[i] = 0
 
     def fill_rows(self, i: int, out: np.ndarray) -> None:
@@ -242,7 +257,7 @@ class _UniformStreams:
         straight from its generator when nothing is buffered, which hands out the numbers
         ``take_rows`` would (a generator's doubles do not depend on how they are asked for)."""
         if self.ptr[i] >= self.rows:
-            self.gens[i].random(out=out)
+            self._gen(i).random(out=out)
         else:
             out[...] = self.take_rows(i, out.shape[0])
 
@@ -266,5 +281,5 @@ class _UniformStreams:
         empty = self.ptr >= self.rows
         if empty.any():
             for i in np.flatnonzero(empty & ~skip):
-                self._refill(i)
+                self._refill(int(i))
         KK.next_rows(self.buf, self.ptr, skip, out)

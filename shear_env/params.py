@@ -1,8 +1,9 @@
 """The environment's parameters, the action encoding and the reward: pure functions of arrays.
 
 One frozen ``EnvParams`` holds everything ``ShearBand-v0`` is built from (the model's
-``core.ModelConfig`` and the task); it is validated once, at construction. The single
-env and the native vector env share these functions, so both compute identical numbers.
+``core.ModelConfig`` and the task); it is validated once, at construction (``ShearBand-v1``'s
+``EnvParamsV1``, in ``shear_env.v1``, shares its ``_Geometry``). The single env and the native
+vector env share these functions, so both compute identical numbers.
 """
 
 from __future__ import annotations
@@ -10,13 +11,14 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Self
 
 import numpy as np
 
 from core import ModelConfig
 
 from . import _kernels as KK
+from .ids import ENV_ID_V0
 
 TASKS = ("stress_limit", "shear_work")
 ENV_LATTICES = ("site", "tilted")
@@ -43,7 +45,17 @@ def _default_model() -> ModelConfig:
 
 class _Geometry:
     """The lattice, the observation's shape and the no-op action, from the ``model``,
-    ``band_channel`` and ``action_mode`` fields of ``EnvParams`` and ``EnvParamsV1``."""
+    ``band_channel`` and ``action_mode`` fields of ``EnvParams`` and ``EnvParamsV1`` (the
+    dataclass fields of the sub-classes; declared here for the type checker only)."""
+
+    model: ModelConfig
+    band_channel: bool
+    action_mode: str
+
+    @classmethod
+    def from_kwargs(cls, **kwargs: Any) -> Self:
+        """The parameters from the env's keyword arguments (each sub-class defines it)."""
+        raise NotImplementedError
 
     @property
     def lx(self) -> int:
@@ -140,7 +152,7 @@ class EnvParams(_Geometry):
         """
         model_names = [f.name for f in dataclasses.fields(ModelConfig)]
         own = [f.name for f in dataclasses.fields(cls) if f.name != "model"]
-        check_keywords(kwargs, [*model_names, *own, "config"], "ShearBand-v0")
+        check_keywords(kwargs, [*model_names, *own, "config"], ENV_ID_V0)
         model_kw = {k: kwargs.pop(k) for k in model_names if k in kwargs}
         lattice = model_kw.get("lattice", "site")
         if isinstance(lattice, str) and lattice not in ENV_LATTICES:  # before ModelConfig's

@@ -21,7 +21,7 @@ from core.config import count_arg
 from .checks import MAX_EPISODES
 from .logs import configure_logging
 from .params import action_from_refresh
-from .shear_band import MAX_EPISODE_STEPS, ShearBandVectorEnv
+from .v0 import MAX_EPISODE_STEPS, ShearBandV0VectorEnv
 
 Policy = Callable[[np.ndarray, dict[str, Any]], np.ndarray]
 
@@ -73,7 +73,7 @@ def episode_returns(
     """Undiscounted return of one episode of each policy on each seed, ``(len(policies),
     len(seeds))``; all run in one native vector env (common random numbers across policies)."""
     k = len(seeds)
-    env = ShearBandVectorEnv(len(policies) * k, max_episode_steps=max_episode_steps, **env_kwargs)
+    env = ShearBandV0VectorEnv(len(policies) * k, max_episode_steps=max_episode_steps, **env_kwargs)
     obs, info = env.reset(seed=[int(s) for s in seeds] * len(policies))
     total = np.zeros(env.num_envs)
     actions = np.empty((env.num_envs, 2), np.float32)
@@ -109,7 +109,7 @@ def sanity_table(
     policies: list[Policy] = [ConstantRange(a, b) for a, b in grid] + [rule]
     ret = episode_returns(policies, seeds, task=task, **env_kwargs)
     # No policy can compact more than everything off the band up to density 1.
-    probe = ShearBandVectorEnv(len(seeds), **env_kwargs)
+    probe = ShearBandV0VectorEnv(len(seeds), **env_kwargs)
     _, info = probe.reset(seed=[int(s) for s in seeds])
     bound = float(((probe.params.ly - 1) * (1.0 - info["avrho"])).mean())
     mean = ret.mean(axis=1)

@@ -18,10 +18,14 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvIndices
 
-from .shear_band import ENV_ID, ShearBandVectorEnv
-from .v1 import ENV_ID_V1, ShearBandV1VectorEnv
+from .ids import ENV_ID_V0, ENV_ID_V1
+from .v0 import ShearBandV0VectorEnv
+from .v1 import ShearBandV1VectorEnv
 
-VECTOR_ENVS = {ENV_ID: ShearBandVectorEnv, ENV_ID_V1: ShearBandV1VectorEnv}
+VECTOR_ENVS: dict[str, type[ShearBandV0VectorEnv] | type[ShearBandV1VectorEnv]] = {
+    ENV_ID_V0: ShearBandV0VectorEnv,
+    ENV_ID_V1: ShearBandV1VectorEnv,
+}
 REGISTERED = "registered"  # max_episode_steps: the registered time limit (v0: 256, v1: none)
 
 
@@ -48,12 +52,17 @@ class ShearBandSB3VecEnv(VecEnv):
         num_envs: int,
         max_episode_steps: int | None | str = REGISTERED,
         render_mode: str | None = None,
-        env_id: str = ENV_ID,
+        env_id: str = ENV_ID_V0,
         **env_kwargs: Any,
     ) -> None:
         if env_id not in VECTOR_ENVS:
             raise ValueError(f"env_id must be one of {sorted(VECTOR_ENVS)}, got {env_id!r}")
-        if isinstance(max_episode_steps, str) and max_episode_steps == REGISTERED:
+        if isinstance(max_episode_steps, str):
+            if max_episode_steps != REGISTERED:
+                raise ValueError(
+                    f"max_episode_steps must be a whole number >= 1, None or {REGISTERED!r} (the "
+                    f"registered limit), got {max_episode_steps!r}"
+                )
             max_episode_steps = gym.spec(env_id).max_episode_steps
         self.env_id = env_id
         self.venv = VECTOR_ENVS[env_id](
@@ -69,10 +78,10 @@ class ShearBandSB3VecEnv(VecEnv):
         self.actions: np.ndarray | None = None
 
     def reset(self):
-        if self.env_id == ENV_ID_V1:
+        if isinstance(self.venv, ShearBandV1VectorEnv):
             obs, stats, _ = self.venv._reset_each(list(self._seeds), list(self._options))
         elif any(self._options):
-            raise ValueError(f"ShearBand-v0 takes no reset options, got {self._options}")
+            raise ValueError(f"{ENV_ID_V0} takes no reset options, got {self._options}")
         else:
             obs, stats, _ = self.venv._reset(list(self._seeds), None)
         self.reset_infos = _info_dicts(stats)
@@ -84,6 +93,8 @@ class ShearBandSB3VecEnv(VecEnv):
         self.actions = actions
 
     def step_wait(self):
+        if self.actions is None:
+            raise RuntimeError("call step_async(actions) before step_wait()")
         obs, rewards, terminated, truncated, stats, final = self.venv._step(self.actions)
         dones = terminated | truncated
         if final is None:
@@ -113,7 +124,8 @@ class ShearBandSB3VecEnv(VecEnv):
                 stacklevel=2,
             )
             return [None] * self.num_envs
-        return list(self.venv.render())
+        frames = self.venv.render()  # a tuple: the render mode is "rgb_array"
+        return [None] * self.num_envs if frames is None else list(frames)
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         value = getattr(self.venv, attr_name)
@@ -133,11 +145,11 @@ class ShearBandSB3VecEnv(VecEnv):
 
 
 def make_sb3_vec_env(
-    num_envs: int, seed: int | None = None, env_id: str = ENV_ID, **env_kwargs: Any
+    num_envs: int, seed: int | None = None, env_id: str = ENV_ID_V0, **env_kwargs: Any
 ) -> VecEnv:
     """An SB3 ``VecEnv`` of ``num_envs`` ``env_id`` lattices on the native batched env.
 
-    ``env_id``: ``"ShearBand-v0"`` (default) or ``"ShearBand-v1"`` (a Dict observation: use
+    ``env_id``: ``ENV_ID_V0`` (default) or ``ENV_ID_V1`` (a Dict observation: use
     ``MultiInputPolicy``). ``seed``: sub-env ``i`` is seeded ``seed + i`` at the first
     ``reset()`` (None: fresh entropy). ``env_kwargs``: the env's keywords, plus
     ``max_episode_steps`` (default: the registered limit, 256 for v0 and none for v1) and

@@ -2,7 +2,8 @@
 
 The single env (``ShearBandV1Env``) and the native batched vector env
 (``ShearBandV1VectorEnv``) live here, on the same ``shear_env._engine._Engine`` /
-``core.batch.BatchState`` as ``ShearBand-v0``; ``shear_env/__init__.py`` registers both under
+``core.batch.BatchState`` as ``ShearBand-v0`` and on the bases shared with it
+(``shear_env._base``, ``shear_env._vector``); ``shear_env/__init__.py`` registers both under
 one id. The spec is the docstring of ``ShearBandV1Env``.
 """
 
@@ -11,16 +12,18 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Literal, overload
 
-import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
 from core import ModelConfig
 
-from ._engine import _Engine
+from ._base import RENDER_FPS, _check_seed, _SingleEnv
+from ._engine import _Engine, _UniformStreams
 from ._lookahead import lookahead
+from ._vector import _NativeVectorEnv
+from .ids import ENV_ID_V1
 from .params import (
     EnvParams,
     _check_real,
@@ -29,16 +32,6 @@ from .params import (
     check_actions,
     check_keywords,
 )
-from .shear_band import (
-    RENDER_FPS,
-    ShearBandEnv,
-    _check_render,
-    _check_seed,
-    _memory_guard,
-    _NativeVectorEnv,
-)
-
-ENV_ID_V1 = "ShearBand-v1"
 
 # The look-ahead's refresh values v_k = k / 20 (k = 0..20) and the names of the state entries.
 LOOKAHEAD_VALUES = np.linspace(0.0, 1.0, 21)
@@ -48,6 +41,9 @@ STATE_FIELDS = BASE_STATE_FIELDS + tuple(f"f({v:.2f})" for v in LOOKAHEAD_VALUES
 # The per-episode conditions: reset options, each drawn from its range unless fixed.
 CONDITIONS = ("rho_init", "stress_limit")
 _CONDITION_RULES = {"rho_init": "in [0, 1)", "stress_limit": "in [0, 1]"}
+
+Obs = dict[str, np.ndarray]  # an observation batch: "field" and "state"
+Stats = dict[str, np.ndarray]  # the info arrays
 
 # From this many lattices on, the look-ahead runs on all cores (when the step does).
 _PARALLEL_LOOKAHEAD = 8
@@ -269,7 +265,13 @@ class _CoreV1:
         self.look = np.zeros((n, LOOKAHEAD_VALUES.size)) if params.lookahead else None
         self.n_state = len(params.state_fields)
 
-    def start(self, i: int, rng, rho_init: float, stress_limit: float) -> None:
+    @property
+    def budget(self) -> int:
+        """Steps per episode (``EnvParamsV1`` resolves ``budget=None`` to an int)."""
+        assert self.params.budget is not None
+        return self.params.budget
+
+    def start(self, i: int, rng: Any, rho_init: float, stress_limit: float) -> None:
         """A new episode of lattice ``i`` from ``rng`` (``.random(size)``); NaN: draw it."""
         p = self.params
         if math.isnan(rho_init) or math.isnan(stress_limit):
@@ -281,10 +283,12 @@ class _CoreV1:
             stress_limit = drawn_limit if math.isnan(stress_limit) else stress_limit
         self.rho_inits[i] = rho_init
         self.limits[i] = stress_limit
-        self.steps_left[i] = p.budget
+        self.steps_left[i] = self.budget
         self.engine.state.reset(i, rng, rho_init=float(rho_init))
 
-    def start_many(self, idx: np.ndarray, streams, rho: np.ndarray, limit: np.ndarray) -> None:
+    def start_many(
+        self, idx: np.ndarray, streams: _UniformStreams, rho: np.ndarray, limit: np.ndarray
+    ) -> None:
         """``start`` for the lattices ``idx`` (``rho``, ``limit`` aligned with them; NaN:
         drawn), the fields in one kernel call (``_Engine.start_many``): the same numbers."""
         p = self.params
@@ -301,14 +305,18 @@ class _CoreV1:
                 s = drawn_limit if math.isnan(s) else s
             self.rho_inits[i] = r
             self.limits[i] = s
-            self.steps_left[i] = p.budget
+            self.steps_left[i] = self.budget
         self.engine.start_many(idx, streams, self.rho_inits[idx])
 
     def advance(self) -> None:
         self.engine.advance()
         self.steps_left -= 1
 
-    def observe(self, rewards: bool):
+    @overload
+    def observe(self, rewards: Literal[True]) -> tuple[Obs, np.ndarray, Stats]: ...
+    @overload
+    def observe(self, rewards: bool) -> tuple[Obs, np.ndarray | None, Stats]: ...
+    def observe(self, rewards: bool) -> tuple[Obs, np.ndarray | None, Stats]:
         """Observations (a dict of ``(n, ...)`` float32 arrays), the rewards since the last
         call (if ``rewards``, else None) and the info arrays (cost 0 when not ``rewards``)."""
         fields, c, stats = self.engine.observe(rewards, record=self.look is None)
@@ -319,7 +327,7 @@ class _CoreV1:
         else:
             cost, r = np.zeros(self.n), None
         state = np.empty((self.n, self.n_state), np.float64)
-        state[:, 0] = self.steps_left / self.params.budget
+        state[:, 0] = self.steps_left / self.budget
         state[:, 1] = self.limits
         state[:, 2] = bd
         state[:, 3] = stats["avrho"]
@@ -365,7 +373,7 @@ class _Accessors:
     @property
     def budget(self) -> int:
         """Steps per episode."""
-        return self._core.params.budget
+        return self._core.budget
 
     @property
     def params(self) -> EnvParamsV1:
@@ -377,7 +385,7 @@ class _Accessors:
         return self._core.params.model
 
 
-class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
+class ShearBandV1Env(_Accessors, _SingleEnv[dict]):
     """
     ## Description
 
@@ -528,7 +536,7 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
       ``stress_limit`` drawn per episode, Dict observation with the ``state`` vector and the
       optional look-ahead, ``info["cost"]``, ``stochastic_refresh``; the ``stress_limit``
       task only.
-    * v0: Initial version (``ShearBand-v0``, ``shear_env.ShearBandEnv``).
+    * v0: Initial version (``ShearBand-v0``, ``shear_env.ShearBandV0Env``).
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": RENDER_FPS}
@@ -537,19 +545,14 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
     def __init__(
         self, render_mode: str | None = None, render_scale: int = 8, **kwargs: Any
     ) -> None:
-        p = EnvParamsV1.from_kwargs(**kwargs)
-        self.render_scale = _check_render(
-            render_mode, self.metadata["render_modes"], render_scale, p
-        )
-        self.render_mode = render_mode
-        with _memory_guard(p, 1, vector=False):  # v0's: a ValueError naming lx and ly
-            self.observation_space = p.observation_space()
-            self._core = _CoreV1(p, 1, parallel=False)
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
-        self.noop_action = p.noop_action
-        self._engine = self._core.engine  # what v0's rendering reads
-        self._started = False
-        self._fig = None
+        super().__init__(EnvParamsV1.from_kwargs(**kwargs), render_mode, render_scale)
+
+    def _single_observation_space(self, params: EnvParamsV1) -> spaces.Dict:
+        return params.observation_space()
+
+    def _make_engine(self, params: EnvParamsV1) -> _Engine:
+        self._core = _CoreV1(params, 1, parallel=False)
+        return self._core.engine  # the frames are drawn from it
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -584,16 +587,8 @@ class ShearBandV1Env(_Accessors, gym.Env[dict, np.ndarray]):
         terminated = bool(core.steps_left[0] == 0)
         return {k: v[0] for k, v in obs.items()}, float(r[0]), terminated, False, self._info()
 
-    # v0's info (entry 0 of each stats array), frames and matplotlib window, figure clean-up
-    # and pickling (a live figure is dropped)
-    _info = ShearBandEnv._info
-    render = ShearBandEnv.render
-    _render_human = ShearBandEnv._render_human
-    close = ShearBandEnv.close
-    __getstate__ = ShearBandEnv.__getstate__
 
-
-class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
+class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv[EnvParamsV1]):
     """``num_envs`` independent ``ShearBand-v1`` lattices stepped by one numba call.
 
     The spaces, rewards and info are those of ``ShearBandV1Env`` (see its docstring), batched
@@ -620,7 +615,7 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
             sub-env whose budget is used up, or that ``max_episode_steps`` truncated, raises
             ``RuntimeError``).
         render_mode: None or ``"rgb_array"`` (``render()`` returns one frame per sub-env).
-        parallel: ``True``, ``False`` or ``"auto"`` (default), as ``ShearBandVectorEnv``'s;
+        parallel: ``True``, ``False`` or ``"auto"`` (default), as ``ShearBandV0VectorEnv``'s;
             identical numbers in every mode.
         render_scale, **kwargs: as for ``ShearBandV1Env``.
     """
@@ -630,10 +625,10 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
 
     def __init__(self, num_envs: int = 1, max_episode_steps: int | None = None, **kwargs: Any):
         """``autoreset_mode``, ``render_mode``, ``render_scale``, ``parallel`` and the env's
-        keywords as for ``ShearBandVectorEnv`` (see the class docstring)."""
+        keywords as for ``ShearBandV0VectorEnv`` (see the class docstring)."""
         super().__init__(num_envs, max_episode_steps, **kwargs)
 
-    # --- the hooks of the native vector env (shear_env.shear_band._NativeVectorEnv) ---------
+    # --- the hooks of the native vector env (shear_env._vector._NativeVectorEnv) -------------
     def _single_observation_space(self, params: EnvParamsV1) -> spaces.Dict:
         return params.observation_space()
 
@@ -644,7 +639,9 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
     def _conditions(self, options: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray]:
         return _parse_conditions(options, self.num_envs, extra=("reset_mask",))
 
-    def _start(self, i: int, rng, rho: float = np.nan, limit: float = np.nan) -> None:
+    def _start(self, i: int, rng: Any, *condition: float) -> None:
+        """``condition``: ``rho_init`` and ``stress_limit`` (NaN: drawn), or none: both drawn."""
+        rho, limit = condition if condition else (math.nan, math.nan)
         self._core.start(i, rng, rho, limit)
 
     def _start_many(self, idx: np.ndarray, conditions: tuple[np.ndarray, ...]) -> None:
@@ -654,7 +651,7 @@ class ShearBandV1VectorEnv(_Accessors, _NativeVectorEnv):
     def _advance(self) -> None:
         self._core.advance()
 
-    def _observe(self, rewards: bool):
+    def _observe(self, rewards: bool) -> tuple[Obs, np.ndarray | None, Stats]:
         return self._core.observe(rewards)
 
     def _ended(self) -> tuple[np.ndarray, str]:

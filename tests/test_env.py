@@ -14,6 +14,7 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_profiles import examples
 
 import shear_env
 from core import ModelConfig, ShearModel
@@ -62,8 +63,8 @@ def assert_same(a, b):
 # --- registration and construction ---------------------------------------------------------
 def test_registered_with_entry_points_and_time_limit():
     spec = gym.spec(ENV_ID)
-    assert spec.entry_point == "shear_env.shear_band:ShearBandEnv"
-    assert spec.vector_entry_point == "shear_env.shear_band:ShearBandVectorEnv"
+    assert spec.entry_point == "shear_env.v0:ShearBandV0Env"
+    assert spec.vector_entry_point == "shear_env.v0:ShearBandV0VectorEnv"
     assert spec.max_episode_steps == shear_env.MAX_EPISODE_STEPS == 256
 
 
@@ -79,7 +80,7 @@ def test_make_with_module_prefix_works_without_prior_import():
     out = subprocess.run(
         [sys.executable, "-c", code], capture_output=True, text=True, check=True, cwd=root
     )
-    assert out.stdout.split() == ["ShearBandEnv", "(2,", "8,", "8)"]
+    assert out.stdout.split() == ["ShearBandV0Env", "(2,", "8,", "8)"]
 
 
 def test_defaults_are_a_small_lattice_with_documented_spaces():
@@ -246,7 +247,7 @@ finite = st.floats(-3.0, 3.0, allow_nan=False, width=32)
 ACTION_MAPPINGS = ["center_width", "endpoints"]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(x0=finite, x1=finite, mode=st.sampled_from(ACTION_MAPPINGS))
 def test_every_finite_action_maps_to_a_valid_range_and_out_of_range_is_clipped(x0, x1, mode):
     x = np.array([[x0, x1]], np.float64)
@@ -257,7 +258,7 @@ def test_every_finite_action_maps_to_a_valid_range_and_out_of_range_is_clipped(x
     )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(a=st.floats(0.0, 1.0), w=st.floats(0.0, 1.0), mode=st.sampled_from(ACTION_MAPPINGS))
 def test_action_from_refresh_inverts_the_mapping(a, w, mode):
     b = a + w * (1.0 - a)
