@@ -8,14 +8,20 @@ starts) is a usage error as well: its message on stderr and exit status 2.
 
 The evaluation commands (``agents.evaluate``, ``agents.plots``, ``agents.plots_v1``) are
 argparse's; they share ``add_trust_pickle`` and ``start_single_threaded``.
+
+Each command's program name is ``prog(module)``: ``python -m agents.X``, or the name a front
+door gives it for one call (``as_command``; ``agents.commands.run``, as ``shearband train ppo``
+runs ``agents.ppo``). ``usage_error`` prefixes its message with that name as well.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
 import sys
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextvars import ContextVar
 from typing import Any, NoReturn, TypeVar
 
 import tyro
@@ -29,6 +35,27 @@ BOOLS = {"true": True, "yes": True, "on": True, "1": True}
 BOOLS |= {"false": False, "no": False, "off": False, "0": False}
 
 REGISTRY = ConstructorRegistry()
+
+#: ``(module, program name)`` while a front door runs ``module``'s command (``as_command``).
+_PROG: ContextVar[tuple[str, str] | None] = ContextVar("agents_cli_prog", default=None)
+
+
+def prog(module: str) -> str:
+    """The program name of ``module``'s command line (``"agents.evaluate"``): the one
+    ``as_command`` set for it, else ``python -m module``."""
+    given = _PROG.get()
+    return given[1] if given is not None and given[0] == module else f"python -m {module}"
+
+
+@contextlib.contextmanager
+def as_command(module: str, name: str) -> Iterator[None]:
+    """While inside, ``module``'s command line calls itself ``name`` (``"shearband evaluate"``):
+    in its usage, its help and its usage errors."""
+    token = _PROG.set((module, name))
+    try:
+        yield
+    finally:
+        _PROG.reset(token)
 
 
 def _bool(text: str) -> bool:
@@ -83,7 +110,13 @@ def argv_of(args: Any) -> list[str]:
 
 def usage_error(prog: str, message: str) -> NoReturn:
     """``prog: error: message`` on one line of stderr and exit status 2, as argparse reports a
-    bad flag (the convention of every command of ``agents`` and ``shear_env``)."""
+    bad flag (the convention of every command of ``agents`` and ``shear_env``). ``prog`` is the
+    module, then any sub-command (``"agents.policy_io check"``); under ``as_command`` the module
+    is replaced by the name given (``"shearband models check"``)."""
+    module, sep, rest = prog.partition(" ")
+    given = _PROG.get()
+    if given is not None and given[0] == module:
+        prog = given[1] + sep + rest
     one_line = " ".join(str(message).splitlines())
     print(f"{prog}: error: {one_line}", file=sys.stderr)
     raise SystemExit(2)
@@ -94,8 +127,9 @@ def main(
 ) -> None:
     """``python -m module``: parse ``argv`` into ``cls`` (the first line of the module's
     docstring ``doc`` describes it), configure logging, run ``work`` and print what it returns
-    (the run directory); a ``ValueError`` is a usage error ``module: error: ...``."""
-    args = parse_args(cls, argv, f"python -m {module}", doc.strip().splitlines()[0])
+    (the run directory); a ``ValueError`` is a usage error ``module: error: ...``. The program
+    name is ``prog(module)``."""
+    args = parse_args(cls, argv, prog(module), doc.strip().splitlines()[0])
     configure_logging()
     try:
         result = work(args)

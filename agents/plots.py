@@ -233,7 +233,9 @@ def behaviour(model: Loaded, out: Path, seed: int | None = None) -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog=_cli.prog("agents.plots"), description=__doc__.splitlines()[0]
+    )
     ap.add_argument(
         "models", nargs="+", type=Path, help="M.safetensors with M.json and M.eval.json beside"
     )

@@ -23,6 +23,7 @@ from agents import _cli
 from agents.evaluate import parse_seeds
 from agents.plots import save_figure
 from core.plotting import pyplot
+from shear_env import ENV_ID, ENV_ID_V1
 from shear_env.checks import check_output_dir, refuse_existing
 
 NAMES = ("ppo", "greedy", "planner")
@@ -180,7 +181,7 @@ def v0_ppo_row(model: Path, reference_runs: dict) -> dict[str, float]:
     returns on the same seeds), cost (sum of ``max(0, sigma - 0.5)``) and dead-time fraction."""
     from shear_env import ShearBandVectorEnv
 
-    run = next(r for r in reference_runs.values() if r["config"]["env"] == "ShearBand-v0")
+    run = next(r for r in reference_runs.values() if r["config"]["env"] == ENV_ID)
     seeds = list(run["seeds"])
     pol = agents.load_policy(model)
     env = ShearBandVectorEnv(len(seeds), max_episode_steps=256, **pol.env["kwargs"])
@@ -205,7 +206,7 @@ def table(v0_model: Path, v1_evals: list[Path], reference: Path) -> str:
     import json
 
     runs = json.loads(reference.read_text())["runs"]
-    v0 = next(r for r in runs.values() if r["config"]["env"] == "ShearBand-v0")
+    v0 = next(r for r in runs.values() if r["config"]["env"] == ENV_ID)
     v0_pols = {n: {k: v["mean"] for k, v in row.items() if isinstance(v, dict)}
                for n, row in v0["summary"]["policies"].items()}  # fmt: skip
     cols = [("v0 16x16", {"ppo": v0_ppo_row(v0_model, runs), **v0_pols})]
@@ -234,7 +235,9 @@ def table(v0_model: Path, v1_evals: list[Path], reference: Path) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog=_cli.prog("agents.plots_v1"), description=__doc__.splitlines()[0]
+    )
     ap.add_argument("models", nargs="+", help="NAME.safetensors of ShearBand-v1 models")
     ap.add_argument("--out", default="docs/figures", help="folder for the PNGs")
     ap.add_argument("--force", action="store_true", help="overwrite existing figures")
@@ -265,8 +268,8 @@ def main(argv: list[str] | None = None) -> None:
         check_output_dir(out, "--out")
         models = [agents.load_policy(m) for m in paths]
         for m, pol in zip(paths, models, strict=True):
-            if pol.env.get("id") != "ShearBand-v1" or pol.kind != "cleanrl_ppo":
-                raise ValueError(f"{m}: not a ShearBand-v1 model of agents.ppo ({pol.kind})")
+            if pol.env.get("id") != ENV_ID_V1 or pol.kind != "cleanrl_ppo":
+                raise ValueError(f"{m}: not a {ENV_ID_V1} model of agents.ppo ({pol.kind})")
             if not {"ly", "lx"} <= set(pol.env.get("kwargs", {})):
                 raise ValueError(f"{m}: its env kwargs must record ly and lx")
             _check_record(m, pol.meta.get("train"))

@@ -27,9 +27,11 @@ from core.ensemble import MAX_SEED as _ENSEMBLE_MAX_SEED
 from core.ensemble import run_ensemble
 from core.model import ShearModel
 
-#: Largest base seed: the bench seeds its runs with ``seed`` up to ``seed + 2000 + 8``, which
-#: must stay within ``core.ensemble.MAX_SEED``.
-MAX_SEED = _ENSEMBLE_MAX_SEED - 4096
+#: The seeds of a bench, as offsets from its base seed: the same-stream runs take
+#: ``seed + s`` for ``s`` below the preset's stream count (at most ``REFERENCE_OFFSET``), the
+#: reference ensemble ``seed + REFERENCE_OFFSET``, every mode's ensemble ``seed + MODE_OFFSET``.
+REFERENCE_OFFSET = 1000
+MODE_OFFSET = 2000
 
 
 @dataclass(frozen=True)
@@ -74,6 +76,25 @@ PRESETS = {
     "smoke": {"speed_L": (16,), "stream": (8, 20, 2), "ensemble": (8, 20, 4)},
     "full": {"speed_L": (64, 256, 1024), "stream": (64, 1000, 8), "ensemble": (32, 1000, 200)},
 }
+
+
+def bench_seeds(preset: str, seed: int) -> dict[str, list[int]]:
+    """The seeds a bench of ``preset`` from the base ``seed`` runs with (``run_bench``)."""
+    return {
+        "stream": [seed + s for s in range(PRESETS[preset]["stream"][2])],
+        "reference": [seed + REFERENCE_OFFSET],
+        "modes": [seed + MODE_OFFSET],
+    }
+
+
+#: The largest base seed: the largest ``seed`` whose bench seeds (``bench_seeds``, of every
+#: preset) are all seeds ``core.ensemble.MAX_SEED`` admits (int64).
+MAX_BASE_SEED = _ENSEMBLE_MAX_SEED - max(
+    s for p in PRESETS for group in bench_seeds(p, 0).values() for s in group
+)
+
+#: The old name of ``MAX_BASE_SEED`` (``shearband.bench.MAX_SEED``): the cap of ``--seed``.
+MAX_SEED = MAX_BASE_SEED
 
 
 def speed(mode: Mode, lattice: str, L: int, budget_s: float = 0.5) -> float:
@@ -130,8 +151,9 @@ def run_bench(
     """Measure every mode; the arguments are checked before the first measurement."""
     check_choice(preset, "preset", tuple(PRESETS))
     check_choice(lattice, "lattice", ("site", "tilted"))
-    seed = check_whole(seed, "seed", 0, MAX_SEED)
+    seed = check_whole(seed, "seed", 0, MAX_BASE_SEED)
     p = PRESETS[preset]
+    seeds = bench_seeds(preset, seed)
     from tqdm.auto import tqdm
 
     rows = []
@@ -140,7 +162,7 @@ def run_bench(
         REFERENCE.config(lattice, Le),
         p["ensemble"][1] * Le,
         p["ensemble"][2],
-        seed + 1000,
+        seeds["reference"][0],
         ("avrho", "band_density", "hamming"),
     )
     edges = np.array([0, 1, 3, 10, 30, 100, 300, 1000, 3000, 10000]) * Ls
@@ -154,8 +176,8 @@ def run_bench(
         }
         row["ns_per_site"] = {str(L): speed(mode, lattice, L) for L in p["speed_L"]}
         firsts, fracs = [], []
-        for s in range(p["stream"][2]):
-            first, equal = same_stream(mode, lattice, Ls, p["stream"][1] * Ls, seed + s)
+        for s in seeds["stream"]:
+            first, equal = same_stream(mode, lattice, Ls, p["stream"][1] * Ls, s)
             firsts.append(first)
             fracs.append(
                 [
@@ -179,7 +201,7 @@ def run_bench(
         }
         # the reference against itself with other seeds: the scale of pure noise
         z, _ = ensemble_z(
-            mode, ref_ens, lattice, Le, p["ensemble"][1] * Le, p["ensemble"][2], seed + 2000
+            mode, ref_ens, lattice, Le, p["ensemble"][1] * Le, p["ensemble"][2], seeds["modes"][0]
         )
         row["ensemble"] = z
         rows.append(row)

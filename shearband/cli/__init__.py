@@ -1,4 +1,7 @@
-"""The ``shearband`` command line.
+"""The ``shearband`` command line: the physics (``rollout``, ``plot``, ``export``,
+``reproduce``, ``sweep``, ``bench``) and, through ``shearband.cli.forward``, the command lines of
+``shear_env`` and ``agents`` (``reference``, ``train sb3|ppo``, ``evaluate``, ``models``,
+``plot-agents v0|v1``), which need the ``[env]`` or ``[agents]`` extra.
 
 Every sub-command reports a bad input as ``shearband <command>: <message>`` on stderr with exit
 status 2 (``main``); a traceback means a bug. Counts are checked right after parsing, before
@@ -62,10 +65,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--version", action="version", version=f"shearband {__version__}")
     sub = p.add_subparsers(dest="cmd", required=True)
-    from shearband.cli import bench, export, plot, reproduce, rollout, sweep
+    from shearband.cli import bench, export, forward, plot, reproduce, rollout, sweep
 
     for command in (rollout, plot, export, reproduce, sweep, bench):  # the order of --help
         command.add_parser(sub)
+    forward.add_parsers(sub)  # reference, train, evaluate, models, plot-agents
     return p
 
 
@@ -102,6 +106,10 @@ def main(argv: list[str] | None = None) -> int:
     argparse's usage error at parse time (``count_arg``), exit status 2 too. Anything else is
     a bug and keeps its traceback."""
     argv = sys.argv[1:] if argv is None else list(argv)
+    from shearband.cli import forward
+
+    if argv and argv[0] in forward.BY_NAME:  # the module's own parser reads the rest
+        return _forward(argv)
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(name)s: %(message)s", stream=sys.stderr)
     args.argv = argv
@@ -120,6 +128,29 @@ def main(argv: list[str] | None = None) -> int:
         _fail(name, _os_message(e))
     except KeyboardInterrupt:
         print(f"shearband {name}: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
+
+
+def _forward(argv: list[str]) -> int:
+    """``shearband reference|train|evaluate|models|plot-agents ...`` (``forward.run``): the
+    module reports its own usage errors (exit status 2); what escapes it is reported as for the
+    other sub-commands."""
+    from shearband.cli import forward
+
+    try:
+        return forward.run(argv)
+    except CommandError:
+        raise
+    except SystemExit as e:
+        if isinstance(e.code, str):
+            _fail(argv[0], e.code)
+        raise
+    except ValueError as e:
+        _fail(argv[0], str(e))
+    except OSError as e:
+        _fail(argv[0], _os_message(e))
+    except KeyboardInterrupt:
+        print(f"shearband {argv[0]}: interrupted", file=sys.stderr)
         raise SystemExit(130) from None
 
 

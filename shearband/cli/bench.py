@@ -8,12 +8,12 @@ import shlex
 
 from core.config import count_arg
 from core.ensemble import atomic_write_text, output_lock
-from shearband.bench import MAX_SEED, PRESETS, pareto, run_bench, table
+from shearband.bench import MAX_BASE_SEED, PRESETS, pareto, run_bench, table
 from shearband.cli import path_arg
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("bench", help="measure speed and accuracy of every precision/search mode")
+    p = sub.add_parser("bench", help="speed and accuracy of every precision and search mode")
     p.add_argument(
         "--preset",
         choices=sorted(PRESETS),
@@ -22,7 +22,10 @@ def add_parser(sub) -> None:
     )
     p.add_argument("--lattice", choices=("site", "tilted"), default="site")
     p.add_argument(
-        "--seed", type=count_arg(0, MAX_SEED), default=0, help=f"base seed in [0, {MAX_SEED}]"
+        "--seed",
+        type=count_arg(0, MAX_BASE_SEED),
+        default=0,
+        help=f"base seed in [0, {MAX_BASE_SEED}] (its runs take seeds up to 2000 above it)",
     )
     p.add_argument("--out", type=path_arg, default="runs/bench", help="output directory")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

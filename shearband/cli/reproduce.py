@@ -14,7 +14,7 @@ from pathlib import Path
 from core.config import count_arg
 from core.ensemble import MAX_WORKERS, open_client
 from shearband.cli import add_dask_options, path_arg
-from shearband.reproduce import MAX_SEED, PRESETS, TARGETS, Context, reproduce, resolve
+from shearband.reproduce import MAX_BASE_SEED, PRESETS, TARGETS, Context, reproduce, resolve
 
 
 def add_parser(sub) -> argparse.ArgumentParser:
@@ -53,9 +53,10 @@ def add_parser(sub) -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--seed",
-        type=count_arg(0, MAX_SEED),
+        type=count_arg(0, MAX_BASE_SEED),
         default=0,
-        help=f"base seed in [0, {MAX_SEED}] (default: 0)",
+        help=f"base seed in [0, {MAX_BASE_SEED}]: run NAME gets base * 2**32 + crc32(NAME) "
+        "(default: 0)",
     )
     p.add_argument("--no-run", action="store_true", help="only redraw from saved results")
     p.add_argument("--force", action="store_true", help="rerun even if a saved result matches")

@@ -35,10 +35,11 @@ from . import targets
 from .estimators import interp_loglog, loglog_slope, spread
 from .presets import PARAMS, PRESETS, load_preset
 from .report import reproduce
-from .runs import MAX_SEED, Context, cost, run_as_sweep, time_grid
+from .runs import MAX_BASE_SEED, MAX_SEED, Context, cost, run_as_sweep, time_grid
 from .targets import TARGETS, Target, plan, resolve
 
 __all__ = [
+    "MAX_BASE_SEED",
     "MAX_SEED",
     "PARAMS",
     "PRESETS",

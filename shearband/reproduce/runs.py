@@ -22,6 +22,7 @@ import numpy as np
 
 from core import __version__
 from core.config import ModelConfig
+from core.ensemble import MAX_SEED as _CORE_MAX_SEED
 from core.ensemble import (
     EnsemblePlan,
     EnsembleResult,
@@ -37,9 +38,17 @@ from .presets import PARAMS
 
 _log = logging.getLogger(__name__)
 
-#: Largest base seed: ``run_seed`` puts it above a key's 32-bit checksum, and the sum stays
-#: below 2**64 (what ``numpy.random.SeedSequence`` entropy is stored as in results).
-MAX_SEED = 2**32 - 1
+#: A run's seed is ``base * 2**32 + crc32(name)`` (``run_seed``): the checksum is below
+#: ``_KEY_SPAN``.
+_KEY_SPAN = 2**32
+
+#: The largest base seed: the largest ``base`` whose run seeds, up to
+#: ``base * 2**32 + 2**32 - 1``, are all seeds ``core.ensemble.MAX_SEED`` admits (int64):
+#: ``2**31 - 1``.
+MAX_BASE_SEED = (_CORE_MAX_SEED - (_KEY_SPAN - 1)) // _KEY_SPAN
+
+#: The old name of ``MAX_BASE_SEED`` (``shearband.reproduce.MAX_SEED``): the cap of ``--seed``.
+MAX_SEED = MAX_BASE_SEED
 
 
 def time_grid(steps: int, per_decade: int = 10) -> tuple[int, ...]:
@@ -60,7 +69,7 @@ def time_grid(steps: int, per_decade: int = 10) -> tuple[int, ...]:
 def run_seed(name: str, base: int) -> int:
     """The seed of the run ``name``: ``base * 2**32 + crc32(name)`` (independent runs per key,
     the same seed for a key whatever else is run)."""
-    return int(base) * 2**32 + zlib.crc32(name.encode())
+    return int(base) * _KEY_SPAN + zlib.crc32(name.encode())
 
 
 @dataclass
