@@ -19,6 +19,15 @@ observation, and returns Box actions for the env's ``action_mode``
 - ``greedy2``: two-step greedy, ``g(v) + max_w g(w)`` after ``[v, v]`` (exactly simulated).
 - ``planner``: the one-step rollout over greedy: each candidate ``[v, v]`` followed by greedy to
   the end of the budget, simulated exactly; the best simulated return wins.
+- ``planner_h2`` ... ``planner_h6``: the planner with its rollouts cut to ``h`` steps.
+- ``beam16``, ``beam64``, ``rollout_planner``, ``planner_first1..3``, ``shortlist_*``: the
+  searches of ``shear_env.search`` (a beam ranked by reward so far plus greedy's exact
+  completion; the rollout over the planner; the planner for the first k steps, then greedy;
+  hand-made first-step shortlists), re-exported here.
+
+Every policy counts its decision-time compute in band searches (``Policy.dp_count``; greedy:
+21 per step); ``run_episodes`` reports it with the wall and CPU time spent deciding, and
+``summarise`` as ``compute`` (``x_greedy``: in multiples of greedy's ``21 * budget``).
 
 Tuned parameters come from the tuning seeds (``--tune-seeds``, default ``0:64``, drawn from the
 env's default condition distribution whatever ``--options`` say, so one tuned policy is
@@ -30,6 +39,7 @@ from __future__ import annotations
 import logging
 import math
 import sys
+import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -39,17 +49,14 @@ import numpy as np
 from core.batch import BatchState
 
 from . import _lookahead as LA
+from .ids import ENV_ID_V0, ENV_ID_V1
 from .params import action_from_refresh, refresh_from_action
-from .policies import constant_grid
+from .v1 import LOOKAHEAD_VALUES
 
 log = logging.getLogger("shear_env.reference")  # also when run as __main__
 
-ENV_V0, ENV_V1 = "ShearBand-v0", "ShearBand-v1"
+ENV_V0, ENV_V1 = ENV_ID_V0, ENV_ID_V1  # the old names, still imported by other modules
 ENVS = (ENV_V0, ENV_V1)
-try:
-    from .v1 import LOOKAHEAD_VALUES
-except ImportError:  # the env is not there yet: the contract's values
-    LOOKAHEAD_VALUES = np.linspace(0.0, 1.0, 21)
 TIE = 1e-12  # g values (or returns) within this of the best count as ties: smallest v wins
 CONSTANT_STEP = 0.05
 GUARD_DELTAS = np.round(np.arange(0.0, 0.3001, 0.01), 10)
@@ -59,6 +66,13 @@ DEFAULT_STRESS_LIMIT_RANGE = (0.45, 0.6)
 V0_STEPS = 256
 V0_LIMIT = 0.5
 MAX_SIM_BYTES = 256 * 2**20  # memory for simulation slots, per planner / tuning call
+#: the searches of ``shear_env.search`` (and truncated planners), by name: ``build_policy``
+SEARCH_POLICIES = (
+    "beam16", "beam64", "planner_first1", "planner_first2", "planner_first3",
+    "planner_h2", "planner_h4", "planner_h6",
+    "shortlist_all", "shortlist_mid5", "shortlist_limit3", "shortlist_limit1",
+    "rollout_planner",
+)  # fmt: skip
 POLICIES = (
     "noop",
     "random",
@@ -69,6 +83,7 @@ POLICIES = (
     "greedy",
     "greedy2",
     "planner",
+    *SEARCH_POLICIES,
 )
 V0_POLICIES = ("noop", "random", "constant", "guard", "greedy", "greedy2", "planner")
 TUNED = ("constant", "guard", "openloop", "percondition")
@@ -89,6 +104,8 @@ class EnvView:
     version: int
     vector: bool
     stochastic: float  # v1's stochastic_refresh (0: deterministic refreshes are exact)
+    obs: Any = None  # run_episodes: the env's last observation (for ObservationPolicy)
+    env: Any = None  # run_episodes: the env itself
 
     @property
     def n(self) -> int:
@@ -131,7 +148,7 @@ def env_view(env: Any) -> EnvView:
         if p.task != "stress_limit":
             raise ValueError(f"the solvers need task='stress_limit', got {p.task!r}")
         s = u._engine.state
-        if vector:
+        if isinstance(u, ShearBandVectorEnv):
             steps = u.max_episode_steps
         else:
             spec = getattr(env, "spec", None)
@@ -173,13 +190,27 @@ def refresh_actions(values: np.ndarray, mode: str) -> tuple[np.ndarray, np.ndarr
 class Policy:
     """A reference policy: ``reset(view, seeds)`` at each reset, ``act(view)`` each step;
     ``policy(env)`` gives the actions for a v1 (or v0) env directly: ``(num_envs, 2)`` float32
-    for a vector env, ``(2,)`` for a single env."""
+    for a vector env, ``(2,)`` for a single env. ``params()``: its parameters (JSON-ready).
+
+    Decision-time compute: ``dp_count`` (int64, ``(N,)``) is the number of band searches
+    (``shear_env._search.DP_UNITS``; greedy: 21 per step) each lattice's decisions have cost
+    since ``reset``; ``run_episodes`` reports it per episode."""
 
     name = "policy"
     needs_exact = False  # True: simulates deterministic refreshes (no stochastic_refresh)
+    dp_count: np.ndarray = np.zeros(0, np.int64)
 
     def reset(self, view: EnvView, seeds: Sequence[int] | None = None) -> None:
-        pass
+        self.dp_count = np.zeros(view.n, np.int64)
+
+    def counted(self, n: int) -> np.ndarray:
+        """``dp_count``, zeroed first if it is not for ``n`` lattices."""
+        if self.dp_count.shape != (n,):
+            self.dp_count = np.zeros(n, np.int64)
+        return self.dp_count
+
+    def _count(self, n: int, dps) -> None:
+        self.dp_count = self.counted(n) + np.asarray(dps, np.int64)
 
     def act(self, view: EnvView) -> np.ndarray:
         raise NotImplementedError
@@ -220,6 +251,7 @@ class RandomPolicy(Policy):
         self.rngs: list[np.random.Generator] = []
 
     def reset(self, view: EnvView, seeds: Sequence[int] | None = None) -> None:
+        super().reset(view, seeds)
         seeds = range(view.n) if seeds is None else seeds
         self.rngs = [np.random.default_rng([self.seed, int(s)]) for s in seeds]
 
@@ -326,6 +358,7 @@ class Greedy(Policy):
             self._idx = np.zeros(n, np.int64)
         LA.lookahead(view.state, self.values, self._f, parallel=self.parallel)
         LA.greedy_pick_all(self._f, self.values, view.limits, view.penalty, TIE, self._idx)
+        self._count(n, self.values.size)
         return self._idx
 
     def act(self, view: EnvView) -> np.ndarray:
@@ -415,96 +448,46 @@ class Planner(Policy):
         g = self._greedy.choose(view)
         j = np.where(tied[rows, g], g, np.argmax(tied, axis=1))
         self.last_value, self.last_reward = value[rows, j], first[rows, j]
+        self._count(view.n, self.dps(view))
         return j
+
+    def dps(self, view: EnvView) -> np.ndarray:
+        """Band searches of one ``choose`` per lattice: per candidate one simulated step, then
+        ``K + 1`` per greedy step and ``K`` for a tail; plus ``K`` for greedy's own choice."""
+        nk = self.values.size
+        left = np.maximum(view.steps_left, 1).astype(np.int64)
+        steps = left if self.horizon is None else np.minimum(left, self.horizon)
+        per = 1 + (steps - 1) * (nk + 1) + np.where(self.tail & (left > steps), nk, 0)
+        return nk * per + nk
 
     def act(self, view: EnvView) -> np.ndarray:
         acts, _ = refresh_actions(self.values, view.action_mode)
         return acts[self.choose(view)]
 
 
+class ObservationPolicy(Policy):
+    """The adapter that lets ``run_episodes`` score a policy that reads observations (a learned
+    agent): ``act(view)`` returns ``fn(view.obs, view.env)`` (Box actions, ``(N, 2)``).
+    ``dps_per_step``: the band searches its observation costs per step (21 where the env's
+    observation carries the look-ahead entries, else 0), counted in ``dp_count``."""
+
+    def __init__(self, fn, name: str = "agent", dps_per_step: int = 0) -> None:
+        self.fn, self.name, self.dps_per_step = fn, name, int(dps_per_step)
+
+    def act(self, view: EnvView) -> np.ndarray:
+        if view.obs is None:
+            raise ValueError(f"{self.name} reads observations: run it through run_episodes")
+        self._count(view.n, self.dps_per_step)
+        return np.asarray(self.fn(view.obs, view.env), np.float32)
+
+    def params(self) -> dict[str, Any]:
+        return {"dps_per_step": self.dps_per_step}
+
+
 def two_step_greedy() -> Planner:
     """``g(v)`` plus greedy's best ``g`` after ``[v, v]``: the planner cut to one step, with a
     one-step greedy tail."""
     return Planner(horizon=1, tail=True, name="greedy2")
-
-
-# --- exact simulation of open-loop schedules ---------------------------------------------------
-class ScheduleSim:
-    """Returns of open-loop schedules on a fixed set of episodes (their initial states), exact."""
-
-    def __init__(self, view: EnvView, values: np.ndarray = LOOKAHEAD_VALUES, parallel=True):
-        if view.stochastic > 0:
-            raise ValueError("open-loop tuning needs stochastic_refresh=0")
-        s = view.state
-        self.state = s
-        self.n = s.n
-        self.src = tuple(a.copy() for a in LA.source(s))
-        self.limits = view.limits.copy()
-        self.penalty = view.penalty
-        _, applied = refresh_actions(values, view.action_mode)
-        self.q = LA.grid_values(s, applied)
-        per = max(1, MAX_SIM_BYTES // LA.SimBatch.slot_bytes(s))
-        self.chunk = max(1, min(per // self.n, 4 * len(values)))
-        self.sim = LA.SimBatch(s, self.chunk * self.n)
-        self.kernel = LA.schedule_parallel if parallel else LA.schedule_serial
-
-    def returns(self, schedules: np.ndarray, src: tuple | None = None) -> np.ndarray:
-        """``(A, N)`` returns of the value-index schedules ``(A, T)`` from ``src`` (default:
-        the episodes' initial states)."""
-        src = self.src if src is None else src
-        sched = np.atleast_2d(np.asarray(schedules, np.int64))
-        out = np.zeros((sched.shape[0], self.n))
-        for lo in range(0, sched.shape[0], self.chunk):
-            part = self.q[sched[lo : lo + self.chunk]]
-            self.kernel(src, self.sim.sim, self.sim.work, part, self.limits, self.penalty,
-                        self.state.levels, out[lo : lo + part.shape[0]])  # fmt: skip
-        return out
-
-    def advance(self, src: tuple, k: int) -> tuple:
-        """The states after the refresh with value index ``k`` from ``src``."""
-        self.kernel(src, self.sim.sim, self.sim.work, self.q[[[k]]], self.limits, self.penalty,
-                    self.state.levels, np.zeros((1, self.n)))  # fmt: skip
-        return self.sim.slots(0, self.n)
-
-
-def tune_schedule(sim: ScheduleSim, budget: int, max_sweeps: int = 8, progress=None) -> dict:
-    """The best two-phase schedule ``[1, 1] x k, then [w, w]``, improved by coordinate descent
-    over every step (each step's 21 values against the mean return, the rest kept)."""
-    nv = sim.q.size
-    top = nv - 1  # the index of v = 1
-    two = [[top] * k + [w] * (budget - k) for k in range(budget + 1) for w in range(nv)]
-    two = np.unique(np.array(two, np.int64), axis=0)
-    mean = sim.returns(two).mean(axis=1)
-    best = int(np.argmax(mean >= mean.max() - TIE))
-    cur = two[best].copy()
-    start = float(mean[best])
-    history = [start]
-    if progress is not None:
-        progress.update(1)
-    for _ in range(max_sweeps):
-        changed = False
-        src = sim.src
-        for t in range(budget):
-            alts = np.repeat(cur[None, t:], nv, axis=0)
-            alts[:, 0] = np.arange(nv)
-            m = sim.returns(alts, src).mean(axis=1)
-            k = int(np.argmax(m >= m.max() - TIE))
-            if m[k] > m[cur[t]] + TIE:
-                cur[t] = k
-                changed = True
-            src = sim.advance(src, int(cur[t]))
-        history.append(float(sim.returns(cur).mean()))
-        if progress is not None:
-            progress.update(1)
-        if not changed:
-            break
-    return {
-        "schedule": cur.tolist(),
-        "two_phase": two[best].tolist(),
-        "two_phase_return": start,
-        "tuning_return": history[-1],
-        "sweeps": history,
-    }
 
 
 # --- running episodes --------------------------------------------------------------------------
@@ -549,21 +532,32 @@ def run_episodes(
     """One episode per seed, all in one vector env: per-episode return, cost (the sum of
     ``info["cost"]``), dead-time fraction (steps with ``hamming == 0``), the upper bound
     ``(Ly - 1) (1 - avrho(0))``, the conditions, and for the first ``trace`` episodes the
-    refresh ranges, band densities and rewards of every step."""
+    refresh ranges, band densities and rewards of every step.
+
+    Decision-time compute: ``dp_count`` (band searches per episode, the policy's count),
+    ``greedy_dps`` (greedy's, ``21 * budget``), and ``decision_ms`` / ``decision_cpu_ms`` (wall
+    and process CPU time in ``policy.act``, per episode: the run's total over the episodes).
+    Every policy, solver or learned (``ObservationPolicy``), is played by this one loop."""
     env = bench.make(len(seeds))
-    _, info = bench.reset(env, seeds, options)
+    obs, info = bench.reset(env, seeds, options)
     view = env_view(env)
     n = view.n
     ly = view.state.config.ly
     bound = (ly - 1) * (1.0 - np.asarray(info["avrho"], np.float64))
     policy.reset(view, seeds)
+    policy.dp_count = np.zeros(n, np.int64)
+    wall = cpu = 0.0
     ret, cost, dead = np.zeros(n), np.zeros(n), np.zeros(n)
     tr: dict[str, list] = {"a": [], "b": [], "sigma": [], "reward": []}
     limits, rho_inits = view.limits.copy(), view.rho_inits.copy()
     for _ in range(view.budget):
         view = env_view(env)
+        view.obs, view.env = obs, env
+        t0, c0 = time.perf_counter(), time.process_time()
         a = policy.act(view)
-        _, r, term, trunc, info = env.step(a)
+        wall += time.perf_counter() - t0
+        cpu += time.process_time() - c0
+        obs, r, term, trunc, info = env.step(a)
         ret += r
         sigma = np.asarray(info["band_density"], np.float64)
         c = info["cost"] if "cost" in info else np.maximum(sigma - limits, 0.0)
@@ -587,65 +581,13 @@ def run_episodes(
         "upper_bound": bound,
         "rho_init": rho_inits,
         "stress_limit": limits,
+        "dp_count": policy.counted(n).astype(np.float64),
+        "greedy_dps": len(LOOKAHEAD_VALUES) * view.budget,
+        "decision_ms": 1e3 * wall / n,
+        "decision_cpu_ms": 1e3 * cpu / n,
     }
     if trace:
         out["trace"] = {k: np.array(v).T.tolist() for k, v in tr.items()}
-    return out
-
-
-# --- tuning ------------------------------------------------------------------------------------
-def _initial_view(bench: Bench, seeds: Sequence[int], options=None) -> EnvView:
-    env = bench.make(len(seeds))
-    bench.reset(env, seeds, options)
-    return env_view(env)
-
-
-def tune(bench: Bench, seeds: Sequence[int], which: Sequence[str], progress=None) -> dict:
-    """Tuned parameters of the policies in ``which`` (a subset of ``TUNED``) on ``seeds``."""
-    out: dict[str, Any] = {}
-    if "constant" in which:
-        grid = constant_grid(CONSTANT_STEP)
-        means = []
-        for a, b in grid:
-            r = run_episodes(bench, ConstantRange(a, b), seeds)["return"]
-            means.append(float(r.mean()))
-            if progress is not None:
-                progress.update(1)
-        k = int(np.argmax(means))
-        out["constant"] = {"range": list(grid[k]), "tuning_return": means[k]}
-    if "guard" in which:
-        means = []
-        for d in GUARD_DELTAS:
-            means.append(float(run_episodes(bench, StressGuard(d), seeds)["return"].mean()))
-            if progress is not None:
-                progress.update(1)
-        k = int(np.argmax(means))
-        out["guard"] = {"delta": float(GUARD_DELTAS[k]), "tuning_return": means[k]}
-    view = None
-    if "openloop" in which:
-        view = _initial_view(bench, seeds)
-        out["openloop"] = tune_schedule(ScheduleSim(view), view.budget, progress=progress)
-    if "percondition" in which:
-        (r0, r1), (l0, l1) = bench.ranges()
-        re = np.linspace(r0, r1, CONDITION_CELLS + 1)
-        le = np.linspace(l0, l1, CONDITION_CELLS + 1)
-        table = []
-        for i in range(CONDITION_CELLS):
-            row = []
-            for j in range(CONDITION_CELLS):
-                opts = {
-                    "rho_init": 0.5 * (re[i] + re[i + 1]),
-                    "stress_limit": 0.5 * (le[j] + le[j + 1]),
-                }
-                v = _initial_view(bench, seeds, opts)
-                res = tune_schedule(ScheduleSim(v), v.budget, progress=progress)
-                row.append({**opts, **res})
-            table.append(row)
-        out["percondition"] = {
-            "rho_init_edges": re.tolist(),
-            "stress_limit_edges": le.tolist(),
-            "cells": table,
-        }
     return out
 
 
@@ -663,7 +605,7 @@ def build_policy(name: str, tuned: dict[str, Any], horizon: int | None = None) -
         return OpenLoop(tuned["openloop"]["schedule"])
     if name == "percondition":
         pc = tuned["percondition"]
-        table = [[c["schedule"] for c in row] for row in pc["cells"]]
+        table = np.array([[c["schedule"] for c in row] for row in pc["cells"]], np.int64)
         return PerCondition(table, pc["rho_init_edges"], pc["stress_limit_edges"])
     if name == "greedy":
         return Greedy()
@@ -671,6 +613,19 @@ def build_policy(name: str, tuned: dict[str, Any], horizon: int | None = None) -
         return two_step_greedy()
     if name == "planner":
         return Planner(horizon=horizon)
+    if name in SEARCH_POLICIES:
+        from . import search
+
+        tail = name.rsplit("_", 1)[-1]
+        if name == "rollout_planner":
+            return search.RolloutPlanner()
+        if name.startswith("beam"):
+            return search.Beam(int(name[4:]))
+        if name.startswith("planner_first"):
+            return search.PlannerFirstK(int(name[13:]))
+        if name.startswith("planner_h"):
+            return Planner(horizon=int(name[9:]), name=name)
+        return search.Shortlist(tail)
     raise ValueError(f"unknown policy {name!r}; allowed: {', '.join(POLICIES)}")
 
 
@@ -704,10 +659,17 @@ def summarise(results: dict[str, dict[str, Any]]) -> dict[str, Any]:
                 norm = np.where(den != 0, (res["return"] - noop) / den, np.nan)
             res["normalised"] = norm
         row: dict[str, Any] = {}
-        for key in ("return", "normalised", "cost", "dead_time", "upper_bound"):
+        for key in ("return", "normalised", "cost", "dead_time", "upper_bound", "dp_count"):
             if key in res:
                 m, se = _mean_se(res[key])
                 row[key] = {"mean": m, "se": se}
+        if "dp_count" in res and res.get("greedy_dps"):
+            row["compute"] = {
+                "dp_per_episode": float(np.mean(res["dp_count"])),
+                "x_greedy": float(np.mean(res["dp_count"])) / res["greedy_dps"],
+                "decision_ms_per_episode": res.get("decision_ms"),
+                "decision_cpu_ms_per_episode": res.get("decision_cpu_ms"),
+            }
         if noop is not None and plan is not None:  # robust where some R_planner ~ R_noop
             den = float(plan.mean() - noop.mean())
             row["normalised_of_means"] = (
@@ -731,6 +693,10 @@ def _bound_holds(results, bound) -> bool | None:
 
 #: the command line's names (``shear_env.reference_cli``), still importable from here
 _CLI_NAMES = ("main", "build_parser", "format_table", "plot_results", "dumps", "run_key")
+#: the searches (``shear_env.search``), importable from here
+_SEARCH_NAMES = ("Beam", "PlannerFirstK", "RolloutPlanner", "Shortlist", "SHORTLISTS", "dp_beam")
+#: the tuning of the open-loop and constant policies (``shear_env.tuning``), importable from here
+_TUNING_NAMES = ("ScheduleSim", "tune_schedule", "tune", "_initial_view")
 
 
 def __getattr__(name: str) -> Any:
@@ -738,6 +704,14 @@ def __getattr__(name: str) -> Any:
         from . import reference_cli
 
         return getattr(reference_cli, name)
+    if name in _SEARCH_NAMES:
+        from . import search
+
+        return getattr(search, name)
+    if name in _TUNING_NAMES:
+        from . import tuning
+
+        return getattr(tuning, name)
     raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
