@@ -46,11 +46,11 @@ ShearBand-v1:
     # no max_episode_steps: the budget (ceil(3 Ly / 4) steps) terminates every episode
     env_kwargs: {lookahead: true}   # ShearBand-v1 keywords; ly, lx from the size
     policy: MultiInputPolicy    # MultiInputActorCriticPolicy on the Dict observation
-    n_steps: 12                 # steps per lattice per rollout: one episode (the budget)
+    n_steps: 12                 # steps per lattice per rollout: one 16 x 16 episode (its budget)
     batch_size: 256             # 64 x 12 = 768 steps a rollout: 3 minibatches
     n_epochs: 4
     learning_rate: !!float 3e-4
-    gamma: 0.99                 # a 12-step episode: nearly undiscounted
+    gamma: 0.99                 # 12- or 24-step episodes: nearly undiscounted
     gae_lambda: 0.95
     clip_range: 0.2
     ent_coef: 0.0
@@ -64,5 +64,5 @@ ShearBand-v1:
     <<: *v1
   32x32:
     <<: *v1
-    n_steps: 24                 # the 32 x 32 budget
+    n_steps: 24                 # the 32 x 32 budget, ceil(3 * 32 / 4)
     batch_size: 512

@@ -1,8 +1,9 @@
 """The network of ``agents.ppo``: a categorical policy over the K deterministic refreshes
-with a value head and an optional field CNN (``ActorCritic``), how a model file's
+with a value head and an optional field CNN (``ActorCritic``), and how a model file's
 ``cleanrl_ppo`` kwargs are checked and rebuilt (``check_policy_kwargs``, ``build_policy``,
-the ``KINDS`` entry of ``agents.policy_format``), and the planner-guided (DAgger-style) expert
-term: the buffer of labelled states and the target of the cross-entropy.
+the ``KINDS`` entry of ``agents.policy_format``). The planner-guided (DAgger-style) expert
+term, its buffer of labelled states and its targets are ``agents.expert`` (``ExpertBuffer``
+and ``expert_target`` stay importable from here).
 """
 
 from __future__ import annotations
@@ -13,6 +14,8 @@ from typing import Any
 import numpy as np
 import torch
 from torch import nn
+
+from agents.expert import ExpertBuffer, expert_target  # noqa: F401 (their old import path)
 
 N_SCALARS = 5  # steps_left / budget, stress_limit, sigma, avrho, rho_init: state[:5]
 KIND = "cleanrl_ppo"
@@ -68,9 +71,11 @@ class FieldEncoder(nn.Module):
 class ActorCritic(nn.Module):
     """The PPO agent; ``predict`` is SB3's interface (numpy in, Box actions out).
 
-    ``kwargs`` (saved with the model): ``arch``, ``hidden``, ``values`` (the K refresh values),
-    ``actions`` (their Box actions, ``(K, 2)``), ``stress_penalty``, ``field_encoder``,
-    ``field_channels`` and ``periodic``.
+    ``kwargs`` (saved with the model, ``POLICY_KWARGS``): ``arch``, ``hidden``, ``cand_hidden``,
+    ``cand_activation`` (default ``tanh`` when absent; ``agents.ppo`` writes ``relu``),
+    ``greedy_prior``, ``values`` (the K refresh values), ``actions`` (their Box actions,
+    ``(K, 2)``), ``action_mode``, ``stress_penalty``, ``field_encoder``, ``field_channels`` and
+    ``periodic``.
     """
 
     def __init__(self, kwargs: dict[str, Any], n_state: int, field_shape: tuple | None) -> None:
@@ -103,7 +108,7 @@ class ActorCritic(nn.Module):
         if self.arch == "mlp":
             self.actor = _mlp(ctx, hidden, self.k, 0.01)
         else:
-            # score_k = w . tanh(W2 tanh(A x_k + B h(s))) with h(s) a summary of the whole state:
+            # score_k = w . act(W2 act(A x_k + B h(s))) with h(s) a summary of the whole state:
             # the first layer splits into a per-candidate part A x_k and a per-state part B h
             ch = int(kwargs.get("cand_hidden", hidden))
             self.context = nn.Sequential(_layer(ctx, hidden), nn.Tanh(), _layer(hidden, ch))
@@ -204,47 +209,6 @@ class ActorCritic(nn.Module):
         st, fld, _ = self._tensors(observation)
         logits = self.forward(st, fld)
         return logits.argmax(dim=1).numpy()
-
-
-class ExpertBuffer:
-    """The last ``capacity`` planner-labelled states (state, field, target distribution)."""
-
-    def __init__(self, capacity: int, n_state: int, field_shape: tuple | None, k: int) -> None:
-        self.capacity, self.size, self.ptr = capacity, 0, 0
-        self.s = torch.zeros((capacity, n_state))
-        self.f = torch.zeros((capacity, *field_shape)) if field_shape else None
-        self.t = torch.zeros((capacity, k))
-
-    def push(self, s: torch.Tensor, f: torch.Tensor | None, t: torch.Tensor) -> None:
-        for i in range(s.shape[0]):
-            j = self.ptr
-            self.s[j], self.t[j] = s[i], t[i]
-            if self.f is not None:
-                self.f[j] = f[i]
-            self.ptr = (j + 1) % self.capacity
-            self.size = min(self.size + 1, self.capacity)
-
-    def sample(self, rng: np.random.Generator, m: int):
-        idx = torch.from_numpy(rng.integers(0, self.size, min(m, self.size)))
-        return self.s[idx], (None if self.f is None else self.f[idx]), self.t[idx]
-
-
-def expert_target(q: np.ndarray, temperature: float) -> torch.Tensor:
-    """Target distributions over the candidates from the planner's returns ``q`` ``(m, K)``:
-    one-hot on the planner's choice (``temperature = 0``; ties within
-    ``shear_env.reference.TIE`` go to the smallest value, as the planner breaks them), else
-    ``softmax(q / temperature)``."""
-    from shear_env.reference import TIE
-
-    q = np.asarray(q, np.float64)
-    if temperature == 0:
-        k = np.argmax(q >= q.max(axis=1, keepdims=True) - TIE, axis=1)
-        out = np.zeros(q.shape, np.float32)
-        out[np.arange(q.shape[0]), k] = 1.0
-        return torch.from_numpy(out)
-    z = (q - q.max(axis=1, keepdims=True)) / temperature
-    p = np.exp(z)
-    return torch.from_numpy((p / p.sum(axis=1, keepdims=True)).astype(np.float32))
 
 
 MAX_WIDTH, MAX_CANDIDATES = 4096, 1024

@@ -12,12 +12,14 @@ entries, e.g. ``policy_kwargs.net_arch.pi=[32]``; ``learning_rate='!!float 3e-4'
 ``runs/agents/{env}__{exp}__{seed}__{time}/``: ``config.yaml`` (arguments, resolved
 hyperparameters, seeds, versions), ``command.txt``, ``model.zip`` (final), ``best_model.zip``
 (best on the validation seeds), ``evaluations.npz`` (the EvalCallback's log) and ``tb/``
-(TensorBoard). ``ShearBand-v1`` (Dict observations, budgeted episodes, no time limit) trains
+(TensorBoard). ``ShearBand-v1`` (Dict observations, episodes of ``budget`` steps, by default
+``ceil(3 Ly / 4)``, no time limit) trains
 SB3's ``MultiInputPolicy``; ``python -m agents.evaluate PREFIX.safetensors`` scores its model
 against v1's reference solvers. ``--save-model PREFIX`` also saves the best model (else the
 final one) with ``agents.save_policy`` as ``PREFIX.safetensors`` + ``PREFIX.json`` (the
 weights as tensors, the spaces, env, hyperparameters, command and learning curve as JSON:
-loading it runs no code; how ``agents/models/`` was made). The run directory's ``*.zip`` are
+loading it runs no code; how ``agents/models/ppo_{16x16,32x32}`` (v0) were made; the v1
+models there come from ``agents.ppo``). The run directory's ``*.zip`` are
 SB3's own pickles, for this machine: ``python -m agents.policy_io import`` converts one,
 ``export`` makes one from a model.
 
@@ -68,11 +70,12 @@ from agents.policy_io import (
     save_policy,
 )
 from agents.policy_sb3 import sb3_policy_kwargs
+from shear_env import ENV_ID, ENV_ID_V1
 from shear_env.checks import check_output, check_output_dir
 
 HYPERPARAMS = Path(__file__).with_name("hyperparams.yml")
 log = logging.getLogger("agents.train")  # also when run as __main__
-ENV_ID_V0, ENV_ID_V1 = shear_env.ENV_ID, shear_env.ENV_ID_V1
+ENV_ID_V0 = ENV_ID  # ShearBand-v0
 # The SB3 policy each env's observation takes, and the default time limit of its episodes
 # (v1's budget terminates them: no limit).
 POLICIES = {
@@ -84,7 +87,7 @@ DEFAULT_MAX_EPISODE_STEPS = {ENV_ID_V0: shear_env.MAX_EPISODE_STEPS, ENV_ID_V1: 
 
 @dataclass
 class Args:
-    env_id: str = "ShearBand-v0"
+    env_id: str = ENV_ID_V0
     """the Gymnasium id of the environment, ShearBand-v0 or ShearBand-v1 (the top-level key
     of the hyperparameter file)"""
     lattice: str = "16x16"
@@ -193,7 +196,7 @@ def model_kwargs(
         raise ValueError(f"policy_kwargs must be a mapping, got {pk!r}")
     if pk.get("features_extractor") == "lattice_cnn" and env_id != ENV_ID_V0:
         raise ValueError(
-            f"features_extractor lattice_cnn reads ShearBand-v0's (C, Ly, Lx) Box; {env_id}'s "
+            f"features_extractor lattice_cnn reads {ENV_ID_V0}'s (C, Ly, Lx) Box; {env_id}'s "
             "Dict observation takes SB3's CombinedExtractor (leave features_extractor unset)"
         )
     if pk.get("features_extractor") == "lattice_cnn":  # the geometry comes from the env
