@@ -29,6 +29,7 @@ SUFFIX = ".safetensors"
 KINDS = {
     "sb3_actor_critic": "agents.policy_sb3:build_sb3_actor_critic",
     "cleanrl_ppo": "agents.ppo_policy:build_policy",
+    "shortlist_search": "agents.shortlist:build_shortlist",
 }
 # Names a file may use for classes (SB3's policy_kwargs hold classes).
 ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh, "elu": nn.ELU}

@@ -633,7 +633,9 @@ def meta_from_train_config(cfg: dict[str, Any], notes: str | None = None) -> dic
     ``python -m agents.train ...``, ``version`` and everything else under ``train``, with
     paths as ``repo_path`` records them."""
     cfg = copy.deepcopy(cfg)
-    env = {"id": cfg.pop("env_id", "ShearBand-v0"), "kwargs": cfg.pop("env_kwargs", {})}
+    from shear_env import ENV_ID  # lazily: importing the env package compiles its kernels
+
+    env = {"id": cfg.pop("env_id", ENV_ID), "kwargs": cfg.pop("env_kwargs", {})}
     if cfg.get("max_episode_steps") is not None:
         env["max_episode_steps"] = int(cfg.pop("max_episode_steps"))
     command = cfg.pop("command", None)
