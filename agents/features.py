@@ -25,6 +25,8 @@ import torch.nn.functional as F
 from stable_baselines3.common.torch_layers import BaseFeaturesExtractor
 from torch import nn
 
+from core.stencils import predecessor_offsets
+
 LATTICES = ("site", "tilted")
 BOUNDARIES = ("periodic", "open")
 # The refresh values of the look-ahead features (``[v, v]`` refreshes of the current band).
@@ -55,12 +57,13 @@ def min_path_density(
 ) -> torch.Tensor:
     """The mean density of the minimal band of each field in ``rho`` (``(B, Ly, Lx)``), ``(B,)``.
 
-    The model's dynamic programme, column by column (the same stencil as ``core``'s band
-    search, ``core.minimal_band``): a band has one element per column ``x``; from ``(x, y)`` it
-    moves to ``(x + 1, y')`` with ``y'`` in ``{y-1, y, y+1}`` on the ``site`` lattice, and in
-    ``{y, y+1}`` if ``x + y`` is even, else ``{y-1, y}``, on the ``tilted`` one; ``periodic``
-    rows wrap (``y = -1`` is ``Ly - 1``), ``open`` walls forbid leaving ``0 <= y < Ly``. The
-    band's density is the mean of its ``Lx`` elements, and the minimal band has the least.
+    The model's dynamic programme, column by column, generated from the stencil table of
+    ``core``'s band search (``core.stencils.PRED_OFFSETS``): a band has one element per column
+    ``x``; ``(x, y)`` is reached from ``(x - 1, y + d)`` with ``d`` in ``{-1, 0, 1}`` on the
+    ``site`` lattice, and in ``{-1, 0}`` if ``x + y`` is even, else ``{0, 1}``, on the
+    ``tilted`` one; ``periodic`` rows wrap (``y = -1`` is ``Ly - 1``), ``open`` walls forbid
+    leaving ``0 <= y < Ly``. The band's density is the mean of its ``Lx`` elements, and the
+    minimal band has the least.
     """
     if lattice not in LATTICES or boundary not in BOUNDARIES:
         raise ValueError(
@@ -78,17 +81,25 @@ def min_path_density(
     def from_above(c):  # c[y+1] at row y
         return torch.roll(c, -1, dims=1) if periodic else torch.cat([c[:, 1:], inf], 1)
 
+    shifts = {-1: from_below, 0: lambda c: c, 1: from_above}
+    offsets = [predecessor_offsets(lattice, p) for p in (0, 1)]  # core.stencils' table
     rows = torch.arange(ly, device=rho.device)
     cost = rho[:, :, 0]
-    for x in range(lx - 1):
-        if lattice == "site":
-            best = torch.minimum(cost, torch.minimum(from_below(cost), from_above(cost)))
+    for x in range(1, lx):
+        # (x, y) is reached from (x - 1, y + d), d in the offsets of the parity of x + y
+        shifted = {d: shifts[d](cost) for d in sorted(set(offsets[0]) | set(offsets[1]))}
+        best_by_parity = []
+        for offs in offsets:
+            b = shifted[offs[0]]
+            for d in offs[1:]:
+                b = torch.minimum(b, shifted[d])
+            best_by_parity.append(b)
+        if offsets[0] == offsets[1]:
+            best = best_by_parity[0]
         else:
-            # (x+1, y') is reached from y' always, from y'-1 if (x + y') is odd (y'-1 rises),
-            # and from y'+1 if (x + y') is even (y'+1 falls).
             odd = ((x + rows) % 2 == 1)[None, :]
-            best = torch.minimum(cost, torch.where(odd, from_below(cost), from_above(cost)))
-        cost = rho[:, :, x + 1] + best
+            best = torch.where(odd, best_by_parity[1], best_by_parity[0])
+        cost = rho[:, :, x] + best
     return cost.min(dim=1).values / lx
 
 

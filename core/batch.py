@@ -9,7 +9,9 @@ from __future__ import annotations
 import numpy as np
 
 from . import kernels as K
+from . import observables as OBS
 from .config import ModelConfig
+from .stencils import STENCIL_OF
 
 _EMPTY_I64 = np.zeros(0, np.int64)
 
@@ -50,29 +52,43 @@ class Recording:
         snapshot_samples: int = 0,
         hamming_windows: np.ndarray = _EMPTY_I64,
     ) -> None:
-        lx, ly = config.lx, config.ly
-        self.rec_times = np.ascontiguousarray(times, np.int64)
-        self.rec_ptr = np.zeros(n, np.int64)
+        rec_times = np.ascontiguousarray(times, np.int64)
+        snap_times = np.ascontiguousarray(snapshot_times, np.int64)
+        win_edges = np.ascontiguousarray(hamming_windows, np.int64)
         self.want_width = bool(width)
-        self.rec_scalars = np.full((n, self.rec_times.size, K.N_REC_SCALARS), np.nan)
         self.x0 = int(x0)
-        self.act = np.zeros((n, ly) if activity else (0, 0), np.int64)
-        self.rec_act = np.zeros((n, self.rec_times.size, ly) if activity else (0, 0, 0), np.int64)
-        self.snap_times = np.ascontiguousarray(snapshot_times, np.int64)
-        ns = self.snap_times.size
-        # np.empty: pages of samples that record no snapshot are never touched.
-        self.snap_fields = np.empty((n if ns else 0, ns, lx, ly), np.float64)
-        self.snap_bands = np.zeros((n if ns else 0, ns, lx), np.int64)
-        self.snap_ptr = np.zeros(n, np.int64)
-        self.snap_ptr[snapshot_samples:] = ns
-        self.win_edges = np.ascontiguousarray(hamming_windows, np.int64)
-        self.win_ptr = np.zeros(n, np.int64)
-        nw = max(self.win_edges.size - 1, 0)
-        self.hist = np.zeros((n, nw, lx + 1) if nw else (0, 0, 0), np.int64)
+        sizes = {
+            "n": n,
+            "T": rec_times.size,
+            "S": snap_times.size,
+            "W": win_edges.size,
+            "Lx": config.lx,
+            "Ly": config.ly,
+        }
+        given = {"rec_times": rec_times, "snap_times": snap_times, "win_edges": win_edges}
+        on = {"act": bool(activity), "rec_act": bool(activity), "hist": win_edges.size > 1}
+        arrays: dict[str, np.ndarray] = {}
+        for b in OBS.BUFFERS:
+            if b.role == "input":
+                arrays[b.name] = given[b.name]
+                continue
+            shape = OBS.buffer_shape(b, on.get(b.name, True), sizes)
+            if b.fill == "nan":
+                arrays[b.name] = np.full(shape, np.nan, b.dtype)
+            elif b.fill == "empty":  # pages of samples that record nothing are never touched
+                arrays[b.name] = np.empty(shape, b.dtype)
+            else:
+                arrays[b.name] = np.zeros(shape, b.dtype)
+        arrays["snap_ptr"][snapshot_samples:] = snap_times.size  # these record no snapshot
+        # the kernels' argument (updated in place, never replaced); each buffer is also an
+        # attribute of the same name
+        self.buffers = OBS.RecordingBuffers(**arrays)
 
-        # the kernels' argument: the buffers in ``core.kernels.RECORDING`` order (updated in
-        # place, never replaced)
-        self.buffers = tuple(getattr(self, k) for k in K.RECORDING)
+    def __getattr__(self, name: str) -> np.ndarray:
+        """The buffer ``name`` of ``buffers`` (``rec.rec_scalars``, ``rec.hist``, ...)."""
+        if name in OBS.RecordingBuffers._fields and "buffers" in self.__dict__:
+            return getattr(self.__dict__["buffers"], name)
+        raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
 
     @classmethod
     def none(cls, n: int, config: ModelConfig) -> Recording:
@@ -106,9 +122,7 @@ class BatchState:
         self.acc = np.zeros(
             (n, 2, max(1, lx * ly // 4) if self.hier else ly), config.accumulator_dtype()
         )
-        self.stencil = {"site": K.SITE, "tilted": K.TILTED, "hierarchical": K.HIERARCHICAL}[
-            config.lattice
-        ]
+        self.stencil = STENCIL_OF[config.lattice]
         self.periodic = config.boundary == "periodic"
         self.params = np.zeros(K.N_PARAMS, np.int64)
         self.params[K.P_STENCIL] = self.stencil
@@ -118,9 +132,9 @@ class BatchState:
         self.params[K.P_WINDOW] = config.window
         self.params[K.P_EXACT_EVERY] = config.exact_every
         self._none = Recording.none(n, config)
-        # the kernels' argument: the arrays above in ``core.kernels.LATTICES`` order (updated in
-        # place, never replaced)
-        self.lattices = tuple(getattr(self, k) for k in K.LATTICES)
+        # the kernels' argument: the arrays above in ``core.kernels.STATE_ARRAYS`` order (updated
+        # in place, never replaced)
+        self.lattices = tuple(getattr(self, k) for k in K.STATE_ARRAYS)
 
     def draw(self, u: np.ndarray, a: float, b: float) -> np.ndarray:
         """Values of ``U[a, b]`` in the field's dtype from uniforms ``u`` in [0, 1).
@@ -187,11 +201,12 @@ class BatchState:
         ``u``: uniforms in [0, 1), shape ``(n, >= nsteps, Lx)``; ``ab``: refresh ranges from
         ``ranges()``, shape ``(n, 1, 2)`` (one per sample) or ``(n, nsteps, 2)`` (per step).
         """
-        if rec is None and not (parallel and self.n > 1):
-            K.advance_unrecorded(nsteps, self.lattices, u, ab, self.params)
+        par = parallel and self.n > 1
+        if rec is None:  # no Recording to unbox: the lean kernels
+            unrecorded = K.advance_unrecorded_parallel if par else K.advance_unrecorded
+            unrecorded(nsteps, self.lattices, u, ab, self.params)
             return
-        kernel = K.advance_parallel if parallel and self.n > 1 else K.advance_serial
-        rec = self._none if rec is None else rec
+        kernel = K.advance_parallel if par else K.advance_serial
         params = self.params
         if rec.want_width or rec.act.shape[0]:
             params = params.copy()

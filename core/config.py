@@ -306,7 +306,7 @@ class ModelConfig:
         set_(self, "refresh", check_refresh(self.refresh))
 
     @property
-    def shape(self) -> tuple[int, int]:
+    def shape(self) -> tuple[int, ...]:
         """Shape of the public density array: ``(ly, lx)``, or ``(4**n,)`` if hierarchical."""
         if self.lattice == "hierarchical":
             return (self.lx * self.ly,)

@@ -12,6 +12,11 @@ equal minima, both for the end row and for every predecessor.
 
 Kernels are plain functions of arrays (no Python objects), generic over the field's dtype
 (numba compiles one specialisation per dtype) and cached on disk.
+
+Tables read from elsewhere: the stencil (which rows of column ``x - 1`` lead to ``(x, y)``) is
+``core.stencils`` (``dp_band``'s vectorised interior loops are specialisations of it, held to
+it by ``tests/test_stencil.py``); the observables and the recording buffers are
+``core.observables`` (the buffers arrive as one ``RecordingBuffers`` NamedTuple).
 """
 
 from __future__ import annotations
@@ -19,21 +24,28 @@ from __future__ import annotations
 import numpy as np
 from numba import njit, prange
 
-SITE = 0
-TILTED = 1
-HIERARCHICAL = 2
+from .observables import N_REC_SCALARS, RecordingBuffers, scalar_column
+from .stencils import HIERARCHICAL, SITE, TILTED, missing_offset
 
-# Column indices of the recorded scalar observables in ``rec_scalars[i, k, :]``.
-REC_AVRHO, REC_BAND_DENSITY, REC_HAMMING, REC_WIDTH = 0, 1, 2, 3
-N_REC_SCALARS = 4
+# Column indices of the recorded scalar observables in ``rec_scalars[i, k, :]`` (the order of
+# ``core.observables.SCALARS``).
+REC_AVRHO = scalar_column("avrho")
+REC_BAND_DENSITY = scalar_column("band_density")
+REC_HAMMING = scalar_column("hamming")
+REC_WIDTH = scalar_column("width")
+
+
+# The offsets the tilted stencil lacks, by parity, from the table ``core.stencils`` (numba
+# freezes them into the kernels as constants: the same machine code as literals).
+_TILTED_MISSING_EVEN = missing_offset("tilted", 0)
+_TILTED_MISSING_ODD = missing_offset("tilted", 1)
 
 
 @njit(cache=True, inline="always")
 def not_a_predecessor(stencil, odd, d):
     """Whether row ``y + d`` of column ``x - 1`` does NOT lead to cell ``(x, y)``, ``odd = (x + y)
-    & 1``: the site stencil takes ``d`` in {-1, 0, 1}; on the tilted lattice a cell with ``x +
-    y`` odd is reached from rows {y, y + 1}, an even one from {y - 1, y}."""
-    return stencil == TILTED and ((odd and d == -1) or (not odd and d == 1))
+    & 1``, ``d`` in {-1, 0, 1}: ``core.stencils``' table (the site stencil has every ``d``)."""
+    return stencil == TILTED and d == (_TILTED_MISSING_ODD if odd else _TILTED_MISSING_EVEN)
 
 
 @njit(cache=True, inline="always")
@@ -272,22 +284,11 @@ def hamming_of(d, lx):
     return d / lx if d >= 0 else np.nan
 
 
-# The order of the arrays in the two tuples every advance kernel takes (see ``advance_one``).
-LATTICES = ("fields", "bands", "prevs", "costs", "totals", "ts", "hams", "bp", "acc")
-RECORDING = (
-    "act",
-    "rec_times",
-    "rec_ptr",
-    "rec_scalars",
-    "rec_act",
-    "snap_times",
-    "snap_ptr",
-    "snap_fields",
-    "snap_bands",
-    "win_edges",
-    "win_ptr",
-    "hist",
-)
+# The state arrays of a batch in the order of the ``lattices`` tuple every advance kernel
+# takes (``BatchState.lattices``, see ``advance_one``). Not ``core.config``'s lattice kinds.
+STATE_ARRAYS = ("fields", "bands", "prevs", "costs", "totals", "ts", "hams", "bp", "acc")
+# The fields of the recording argument, a ``core.observables.RecordingBuffers``.
+RECORDING = RecordingBuffers._fields
 
 # Layout of the int64 ``params`` vector every advance kernel takes.
 P_STENCIL, P_PERIODIC, P_LEVELS, P_SEARCH, P_WINDOW, P_EXACT_EVERY, P_X0, P_WIDTH = range(8)
@@ -416,7 +417,7 @@ def advance_one(i, nsteps, lattices, u, ab, params, rec):
     nsteps : int
         Steps to take; the observables of the final time are recorded too.
     lattices : tuple
-        The state of the batch, ``LATTICES`` in order (``BatchState.lattices``): ``fields``
+        The state of the batch, ``STATE_ARRAYS`` in order (``BatchState.lattices``): ``fields``
         ``(n, Lx, Ly)`` in the field's dtype, ``bands`` and ``prevs`` ``(n, Lx)`` int64 (the
         current and previous band), ``costs`` ``(n,)`` float64 (band sums), ``totals``
         ``(n, 2)`` float64 (compensated field sums), ``ts`` ``(n,)`` int64 (times), ``hams``
@@ -428,8 +429,8 @@ def advance_one(i, nsteps, lattices, u, ab, params, rec):
         Refresh ranges ``(a, b)``, one per lattice or one per lattice and step.
     params : ndarray, int64, shape (N_PARAMS,)
         ``P_STENCIL`` ... ``P_WIDTH``: the lattice, boundary, quantisation and search.
-    rec : tuple
-        The recording buffers, ``RECORDING`` in order (``Recording.buffers``): ``act``
+    rec : RecordingBuffers
+        The recording buffers (a NamedTuple, ``Recording.buffers``): ``act``
         ``(n, Ly)`` int64 (rows the band crossed column ``x0`` in), ``rec_times`` ``(T,)``,
         ``rec_ptr`` ``(n,)``, ``rec_scalars`` ``(n, T, N_REC_SCALARS)`` float64, ``rec_act``
         ``(n, T, Ly)``, ``snap_times`` ``(S,)``, ``snap_ptr`` ``(n,)``, ``snap_fields``
@@ -438,9 +439,13 @@ def advance_one(i, nsteps, lattices, u, ab, params, rec):
         observable is an empty array. Updated.
     """
     fields, bands, prevs, costs, totals, ts, hams, bp, acc = lattices
-    act, rec_times, rec_ptr, rec_scalars, rec_act = rec[0], rec[1], rec[2], rec[3], rec[4]
-    snap_times, snap_ptr, snap_fields, snap_bands = rec[5], rec[6], rec[7], rec[8]
-    win_edges, win_ptr, hist = rec[9], rec[10], rec[11]
+    act, rec_times, rec_ptr, rec_scalars, rec_act = (
+        rec.act, rec.rec_times, rec.rec_ptr, rec.rec_scalars, rec.rec_act
+    )  # fmt: skip
+    snap_times, snap_ptr, snap_fields, snap_bands = (
+        rec.snap_times, rec.snap_ptr, rec.snap_fields, rec.snap_bands
+    )  # fmt: skip
+    win_edges, win_ptr, hist = rec.win_edges, rec.win_ptr, rec.hist
     stencil = params[P_STENCIL]
     periodic = params[P_PERIODIC] != 0
     levels = params[P_LEVELS]
@@ -557,7 +562,20 @@ def no_recording(n):
     rs = np.zeros((0, 0, N_REC_SCALARS))
     sf = np.zeros((0, 0, 0, 0))
     ptr = np.zeros(n, np.int64)
-    return (e2, e1, ptr, rs, e3, e1, ptr, sf, e3, e1, ptr, e3)
+    return RecordingBuffers(
+        act=e2,
+        rec_times=e1,
+        rec_ptr=ptr,
+        rec_scalars=rs,
+        rec_act=e3,
+        snap_times=e1,
+        snap_ptr=ptr,
+        snap_fields=sf,
+        snap_bands=e3,
+        win_edges=e1,
+        win_ptr=ptr,
+        hist=e3,
+    )
 
 
 @njit(cache=True)
@@ -567,6 +585,14 @@ def advance_unrecorded(nsteps, lattices, u, ab, params):
     rec = no_recording(lattices[0].shape[0])
     for i in range(lattices[0].shape[0]):
         advance_one(i, nsteps, lattices, u, ab, params, rec)
+
+
+@njit(cache=True)
+def advance_unrecorded_parallel(nsteps, lattices, u, ab, params):
+    """``advance_parallel`` without observables (vector envs): the empty recording is made
+    here, not unboxed from Python at every call. (A parfor cannot build the NamedTuple
+    itself: its outlined body does not see the class.)"""
+    advance_parallel(nsteps, lattices, u, ab, params, no_recording(lattices[0].shape[0]))
 
 
 def drop_stale_caches(kernels, sources, tag: str) -> None:
@@ -591,3 +617,20 @@ def drop_stale_caches(kernels, sources, tag: str) -> None:
         path.write_text(stamp)
     except (OSError, AttributeError):  # no cache folder, or another numba: compile as usual
         return
+
+
+# numba caches a kernel by its own file: these read the tables of core.stencils and
+# core.observables (RecordingBuffers, the scalar columns) as compile-time constants, so a
+# change there must recompile them
+def table_sources() -> tuple[str, ...]:
+    from . import observables, stencils
+
+    return (stencils.__file__, observables.__file__)
+
+
+drop_stale_caches(
+    (dp_band, dp_tube, advance_one, advance_parallel, advance_serial, no_recording,
+     advance_unrecorded, advance_unrecorded_parallel),
+    table_sources(),
+    "core_kernels",
+)  # fmt: skip

@@ -19,6 +19,7 @@ from .config import (
     check_whole,
     format_bytes,
 )
+from .stencils import STENCIL_OF
 from .tuning import UNIFORMS_PER_RUN_BLOCK
 
 
@@ -84,7 +85,7 @@ def minimal_band(
     band = np.zeros(lx, np.int64)
     bp = np.zeros((lx, ly), np.int8)
     acc = np.zeros((2, ly), np.float64)
-    stencil = K.SITE if lattice == "site" else K.TILTED
+    stencil = STENCIL_OF[lattice]  # site or tilted (checked above)
     cost = float(K.dp_band(buf, stencil, boundary == "periodic", bp, acc, band))
     return band, _warn_if_overflow(cost)
 

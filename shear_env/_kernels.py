@@ -100,7 +100,7 @@ def observe_serial(lattices, levels, task, out):
     Parameters
     ----------
     lattices : tuple
-        ``core.batch.BatchState.lattices`` (``core.kernels.LATTICES`` order); read only.
+        ``core.batch.BatchState.lattices`` (``core.kernels.STATE_ARRAYS`` order); read only.
     levels : int
         The grid of a quantised dtype (densities ``k / levels``), 0 for float fields.
     task : tuple (int, float, float)
@@ -189,6 +189,6 @@ def reset_parallel(lattices, stencil, periodic, levels, idx, u, lo, ka, kb):
 # numba caches a kernel by its own file: these compile core.kernels' helpers into themselves
 K.drop_stale_caches(
     (observe_serial, observe_parallel, reset_serial, reset_parallel),
-    (K.__file__,),
+    (K.__file__, *K.table_sources()),
     "shear_env_kernels",
 )

@@ -23,9 +23,27 @@ from numba import njit, prange
 
 from core import kernels as K
 from core.batch import BatchState
+from core.observables import RecordingBuffers
+from core.stencils import PRED_OFFSETS
 from core.tuning import LOOKAHEAD_GRID_CACHE
 
 from . import _kernels as KK
+
+# The predecessor offsets of the stencil table (``core.stencils.PRED_OFFSETS``, a set of fewer
+# than three repeating one), as tuples of ints that numba freezes into the kernel as constants.
+_SITE = tuple(int(d) for d in PRED_OFFSETS[K.SITE, 0])
+_TILTED_EVEN = tuple(int(d) for d in PRED_OFFSETS[K.TILTED, 0])
+_TILTED_ODD = tuple(int(d) for d in PRED_OFFSETS[K.TILTED, 1])
+
+
+@njit(cache=True, inline="always")
+def _pred_row(r, y, ly, periodic):
+    """Row ``r`` of the previous column wrapped onto ``[0, ly)``, or ``y`` off an open one."""
+    if r < 0:
+        return r + ly if periodic else y
+    if r >= ly:
+        return r - ly if periodic else y
+    return r
 
 
 @njit(cache=True, inline="always")
@@ -50,25 +68,17 @@ def _look_one(field, band, q, stencil, periodic, levels, acc, out_row):
         prev, cur = (a0, a1) if x & 1 else (a1, a0)  # as core.kernels.dp_band
         yb = band[x]
         for y in range(ly):
-            # the (up to three) predecessor rows; a missing one repeats a present one
+            # the predecessor rows (core.stencils); a row off an open lattice repeats row y
+            # (offset 0 is in every set)
             if stencil == K.SITE:
-                r0 = y - 1
-                r1 = y
-                r2 = y + 1
-            elif (x + y) & 1:  # tilted, (x + y) odd: reached from rows {y, y + 1}
-                r0 = y
-                r1 = y + 1
-                r2 = y + 1
-            else:  # tilted, (x + y) even: from rows {y - 1, y}
-                r0 = y - 1
-                r1 = y
-                r2 = y
-            if r0 < 0:
-                r0 = ly - 1 if periodic else y
-            if r1 >= ly:
-                r1 = 0 if periodic else y
-            if r2 >= ly:
-                r2 = 0 if periodic else y
+                d0, d1, d2 = _SITE
+            elif (x + y) & 1:
+                d0, d1, d2 = _TILTED_ODD
+            else:
+                d0, d1, d2 = _TILTED_EVEN
+            r0 = _pred_row(y + d0, y, ly, periodic)
+            r1 = _pred_row(y + d1, y, ly, periodic)
+            r2 = _pred_row(y + d2, y, ly, periodic)
             p0 = prev[r0]
             p1 = prev[r1]
             p2 = prev[r2]
@@ -225,7 +235,8 @@ def _sim_step(m, q, sim, work, off, limit, penalty, levels):
     ``(reward, cost, new off-band mass, hamming)`` as the env computes them."""
     fields, bands, prevs, costs, totals, ts, hams = sim
     params, bp, acc, u, ab = work[0], work[1], work[2], work[3], work[4]
-    rec = work[5:]  # flat in ``work``: a parfor cannot take a tuple inside a tuple
+    # flat in ``work`` (a parfor cannot take a tuple inside a tuple): the kernel's NamedTuple
+    rec = RecordingBuffers(*work[5:])
     ab[m, 0, 0] = q
     ab[m, 0, 1] = q
     lattices = (fields, bands, prevs, costs, totals, ts, hams, bp, acc)
@@ -397,6 +408,6 @@ K.drop_stale_caches(
         lookahead_serial, lookahead_parallel, rollout_serial, rollout_parallel,
         schedule_serial, schedule_parallel, _rollout_one, _schedule_one, greedy_pick_all,
     ),
-    (K.__file__, KK.__file__),
+    (K.__file__, KK.__file__, *K.table_sources()),
     "_lookahead",
 )  # fmt: skip

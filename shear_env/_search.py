@@ -153,6 +153,6 @@ class Expander:
 # shear_env._lookahead's functions into themselves, so a change there must recompile them
 K.drop_stale_caches(
     (expand_serial, expand_parallel, _expand_one, select),
-    (K.__file__, KK.__file__, LA.__file__),
+    (K.__file__, KK.__file__, LA.__file__, *K.table_sources()),
     "_search",
 )

@@ -9,9 +9,10 @@ from typing import Any
 import numpy as np
 
 from .. import kernels as K
+from .. import observables as OBS
 from ..config import ModelConfig
-from .plan import SCALARS, EnsemblePlan, plan_ensemble
-from .storage import _read_meta, check_path
+from .plan import EnsemblePlan, plan_ensemble
+from .storage import check_path, read_meta
 
 
 def check_checkpoint_every(checkpoint_every):
@@ -54,8 +55,8 @@ def read_checkpoint_meta(path: str | os.PathLike) -> dict[str, Any]:
     ``batch_size``, ``next_lo``, ``current``, ``command``, ``checkpoint_every`` (None when the
     writer no longer checkpointed) and ``info`` (``run_ensemble``'s ``checkpoint_info``)."""
     path = check_path(path, "checkpoint")
-    meta = _read_meta(path, CHECKPOINT_FORMAT, "checkpoint")
-    chk = _Check(f"{path}: checkpoint")
+    meta = read_meta(path, CHECKPOINT_FORMAT, "checkpoint")
+    chk = Check(f"{path}: checkpoint")
     unknown = sorted(set(meta) - _CHECKPOINT_KEYS)
     if unknown:
         chk.fail(unknown[0], "is not an entry of a checkpoint")
@@ -86,7 +87,7 @@ def checkpoint_progress(meta: dict[str, Any]) -> tuple[int, int]:
 
 
 # --- validation of what comes back from disk ------------------------------------------------
-class _Check:
+class Check:
     """``ValueError``s that name the file (``where``) and the field of what was read."""
 
     def __init__(self, where: str) -> None:
@@ -130,7 +131,7 @@ class _Check:
             self.fail(name, what)
 
 
-def _plan_from_dict(d, chk: _Check) -> EnsemblePlan:
+def plan_from_dict(d, chk: Check) -> EnsemblePlan:
     """A stored plan, re-validated through ``plan_ensemble`` (the same code as a fresh run)."""
     names = set(EnsemblePlan.__dataclass_fields__)
     if isinstance(d, dict) and "name" not in d:  # written before plans had names
@@ -164,7 +165,7 @@ def _plan_from_dict(d, chk: _Check) -> EnsemblePlan:
     return plan
 
 
-def _rng_from_state(st, chk: _Check, field: str) -> np.random.Generator:
+def rng_from_state(st, chk: Check, field: str) -> np.random.Generator:
     """A ``default_rng`` (PCG64) set to a stored ``bit_generator.state``, checked first."""
     ok = (
         isinstance(st, dict)
@@ -193,50 +194,11 @@ def _band_top(config: ModelConfig) -> int:
     return config.lx * config.ly if config.lattice == "hierarchical" else config.ly
 
 
-def _check_path(bands: np.ndarray, config: ModelConfig, chk: _Check, name: str) -> None:
-    """Rows of neighbouring columns of a (non-hierarchical) band differ by at most one."""
-    if config.lattice == "hierarchical" or bands.shape[-1] < 2:
-        return
-    d = np.diff(bands, axis=-1)
-    if config.boundary == "periodic":
-        d = (d + 1) % config.ly - 1
-    if np.any(np.abs(d) > 1):
-        chk.fail(name, "is not a band: rows of neighbouring columns differ by more than one")
-
-
-def _window_counts(edges, done: int) -> np.ndarray:
-    """Steps ``s`` in ``[1, done]`` in each window ``[edges[w], edges[w + 1])``."""
-    e = np.asarray(edges, np.int64)
-    if e.size < 2:
-        return np.zeros(0, np.int64)
-    return np.maximum(0, np.minimum(done + 1, e[1:]) - np.maximum(1, e[:-1]))
-
-
-_TOL = 1e-9  # rounding room of derived densities at the edges of [0, 1]
-
-
-def _check_scalars(name: str, a: np.ndarray, times: np.ndarray, lx: int, ly: int, chk, field):
-    """Recorded values of scalar ``name`` (rows: samples; columns: ``times``)."""
-    if a.size == 0:
-        return
-    if name == "hamming":
-        at0 = times == 0
-        if not np.all(np.isnan(a[:, at0])):
-            chk.fail(field, "must be NaN (undefined) at t = 0")
-        v = a[:, ~at0]
-        chk.within(v, field, 0.0, 1.0)
-        if v.size and not np.allclose(v * lx, np.rint(v * lx), rtol=0, atol=1e-6):
-            chk.fail(field, f"must be multiples of 1/lx = 1/{lx}")
-    elif name == "width":
-        chk.within(a, field, 0.0, float(lx + ly))
-    else:
-        chk.within(a, field, -_TOL, 1.0 + _TOL)
-
-
-def _check_data(plan, data, lo: int, hi: int, finished: int, chk: _Check, prefix: str) -> None:
+def check_data(plan, data, lo: int, hi: int, finished: int, chk: Check, prefix: str) -> None:
     """Observables of samples ``lo:hi`` in the ``data_layout`` (names, shapes and dtypes
-    exactly): samples before ``finished`` are complete (every value in range, counts that sum
-    to the recording times), the others untouched (NaN scalars, zero counts)."""
+    exactly): samples before ``finished`` are complete (each array's rule of
+    ``core.observables``: values in range, counts that sum to the recording times), the
+    others untouched (NaN scalars, zero counts)."""
     layout = plan.data_layout(lo, hi)
     if set(data) != set(layout):
         odd = sorted(set(data) ^ set(layout))
@@ -249,36 +211,20 @@ def _check_data(plan, data, lo: int, hi: int, finished: int, chk: _Check, prefix
                 f"has shape {a.shape} and dtype {a.dtype}, expected {tuple(shape)} and "
                 f"{np.dtype(dtype)}",
             )
-    c = plan.config
-    lx, ly = c.lx, c.ly
     f = min(max(0, finished - lo), hi - lo)
     times = np.asarray(plan.times, np.int64)
     for k in layout:
-        a, name = data[k], prefix + k
-        if k in SCALARS:
-            _check_scalars(k, a[:f], times, lx, ly, chk, name)
-            if not np.all(np.isnan(a[f:])):
-                chk.fail(name, f"samples {lo + f}..{hi - 1} are not finished: must be NaN")
-        elif k == "activity":
-            chk.within(a[:f], name, 0, plan.steps, "counts")
-            chk.equal(a[:f].sum(axis=-1), times, name, "each row must sum to its time")
-            chk.equal(a[f:], 0, name, "unfinished samples must be zero")
-        elif k == "hamming_hist":
-            chk.within(a[:f], name, 0, plan.steps, "counts")
-            want = _window_counts(plan.hamming_windows, plan.steps)
-            chk.equal(a[:f].sum(axis=-1), want, name, "must count each step once per window")
-            chk.equal(a[f:], 0, name, "unfinished samples must be zero")
-        elif k in ("snapshots", "snapshot_bands"):
-            g = min(f, a.shape[0])
-            if k == "snapshots":
-                chk.within(a[:g], name, 0.0, 1.0, "densities")
-            else:
-                chk.within(a[:g], name, 0, ly - 1, "rows")
-                _check_path(a[:g], c, chk, name)
+        a, name, spec = data[k], prefix + k, OBS.ARRAYS[k]
+        g = min(f, a.shape[0])  # snapshots are kept for the first samples only
+        spec.rule(a[:g], times, OBS.CheckContext(chk, plan, name))
+        if spec.scalar:
+            if not np.all(np.isnan(a[g:])):
+                chk.fail(name, f"samples {lo + g}..{hi - 1} are not finished: must be NaN")
+        else:
             chk.equal(a[g:], 0, name, "unfinished samples must be zero")
 
 
-def _check_batch(plan, lo, hi, done, started, A, chk: _Check) -> None:
+def check_batch(plan, lo, hi, done, started, A, chk: Check) -> None:
     """The state and recording buffers of the batch ``lo:hi`` after ``done`` steps (``A``:
     short name -> array, shapes and dtypes already checked): every value a run can produce
     and nothing else (the kernels index with bands and pointers: they must be in range)."""
@@ -290,7 +236,7 @@ def _check_batch(plan, lo, hi, done, started, A, chk: _Check) -> None:
     top = _band_top(c)
     for k in ("bands", "prevs"):
         chk.within(A[k], f"state__{k}", 0, top - 1, "rows" if not hier else "bond indices")
-        _check_path(A[k], c, chk, f"state__{k}")
+        OBS.check_band_path(A[k], c, chk, f"state__{k}")
     chk.equal(A["ts"], done, "state__ts", f"every sample must be at t = done = {done}")
     if done == 0:
         chk.equal(A["hams"], -1, "state__hams", "must be -1 (undefined) at t = 0")
@@ -309,15 +255,13 @@ def _check_batch(plan, lo, hi, done, started, A, chk: _Check) -> None:
     rp = int(np.searchsorted(times, done, "right")) if started else 0
     chk.equal(A["rec_ptr"], rp, "rec__rec_ptr", f"must be {rp} (recording times <= {done})")
     rs = A["rec_scalars"]
-    cols = [("band_density", K.REC_BAND_DENSITY), ("hamming", K.REC_HAMMING)]
-    if ly > 1:
-        cols.append(("avrho", K.REC_AVRHO))
-    if "width" in plan.observables:
-        cols.append(("width", K.REC_WIDTH))
-    else:
-        chk.equal(np.isnan(rs[:, :, K.REC_WIDTH]), True, "rec__rec_scalars", "width not kept")
-    for name, col in cols:
-        _check_scalars(name, rs[:, :rp, col], times[:rp], lx, ly, chk, "rec__rec_scalars")
+    ctx = OBS.CheckContext(chk, plan, "rec__rec_scalars")
+    for name in OBS.SCALARS:  # the kernel computes every scalar but width at every record
+        col = OBS.scalar_column(name)
+        if name == "width" and "width" not in plan.observables:
+            chk.equal(np.isnan(rs[:, :, col]), True, ctx.field, "width not kept")
+        elif name != "avrho" or ly > 1:  # avrho is NaN without elements off the band
+            OBS.ARRAYS[name].rule(rs[:, :rp, col], times[:rp], ctx)
     if not np.all(np.isnan(rs[:, rp:])):
         chk.fail("rec__rec_scalars", f"times after t = {done} must not be recorded yet (NaN)")
     if A["act"].size:
@@ -344,7 +288,7 @@ def _check_batch(plan, lo, hi, done, started, A, chk: _Check) -> None:
         chk.equal(A["win_ptr"], wp, "rec__win_ptr", f"must be {wp} after t = {done}")
         chk.within(A["hist"], "rec__hist", 0, done, "counts")
         chk.equal(
-            A["hist"].sum(axis=-1), _window_counts(edges, done), "rec__hist", "bad step counts"
+            A["hist"].sum(axis=-1), OBS.window_counts(edges, done), "rec__hist", "bad step counts"
         )
     else:
         chk.equal(A["win_ptr"], 0, "rec__win_ptr", "must be 0 without hamming_hist")

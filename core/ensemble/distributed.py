@@ -11,26 +11,28 @@ import threading
 import time
 
 from ..config import available_memory, format_bytes
-from .plan import _check_count
-from .runner import _default_batch_size, _merge, _progress, _run_batch_task
+from .batching import default_batch_size, merge, progress_bar
+from .plan import check_count
 
 
-def _run_distributed(plan, client, threads, batch_size, progress):
+def run_distributed(plan, client, task, threads, batch_size, progress):
+    """The observables of ``plan`` (its ``empty_data`` layout), its batches run as tasks on
+    ``client``'s workers: ``task(plan, lo, hi, threads)`` returns ``(lo, hi, data)`` of the
+    samples ``lo:hi`` (``core.ensemble.runner.run_batch_task``). ``batch_size`` None: about
+    two batches per worker."""
     from dask.distributed import as_completed
 
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    bs = batch_size or max(
-        1, min(_default_batch_size(plan, 1), -(-plan.samples // (2 * n_workers)))
-    )
+    bs = batch_size or max(1, min(default_batch_size(plan, 1), -(-plan.samples // (2 * n_workers))))
     futures = [
-        client.submit(_run_batch_task, plan, lo, min(plan.samples, lo + bs), threads, pure=False)
+        client.submit(task, plan, lo, min(plan.samples, lo + bs), threads, pure=False)
         for lo in range(0, plan.samples, bs)
     ]
     data = plan.empty_data()
-    with _progress(plan.steps * plan.samples, progress, "ensemble") as bar:
+    with progress_bar(plan.steps * plan.samples, progress, "ensemble") as bar:
         for fut in as_completed(futures):
             lo, hi, part = fut.result()
-            _merge(data, part, lo)
+            merge(data, part, lo)
             if bar is not None:
                 bar.update(plan.steps * (hi - lo))
     return data
@@ -244,6 +246,9 @@ def _probe(address: str, timeout: float, security=None) -> None:
     scheduler", and no length it sends is allocated. ``ws``/``wss``/``ucx`` are not probed
     (``open_client`` bounds them by its deadline)."""
     m = _ADDRESS.match(address)
+    if m is None:
+        check_scheduler_address(address)  # the ValueError that names the address
+        return
     scheme, host, port = m.group(1), m.group(2).strip("[]"), int(m.group(3))
     if scheme not in ("tcp", "tls"):
         return
@@ -355,7 +360,7 @@ def open_client(
 
     A Dask scheduler runs whatever task reaches it: see docs/cluster.md for the trust boundary.
     """
-    workers = _check_count(workers, "workers", 1, MAX_WORKERS)
+    workers = check_count(workers, "workers", 1, MAX_WORKERS)
     timeout = check_timeout(timeout)
     if cluster is None and scheduler is None:
         yield None

@@ -9,15 +9,14 @@ from typing import Any
 
 import numpy as np
 
+from .. import observables as OBS
 from ..config import MAX_STEPS, ModelConfig
 
-SCALARS = ("avrho", "band_density", "hamming", "width")
-
-
-OBSERVABLES = (*SCALARS, "activity", "sigma_cum", "snapshots", "hamming_hist")
-
-
-DEFAULT_OBSERVABLES = ("avrho", "band_density", "hamming")
+# The names of the registry ``core.observables``: the scalars (one value per sample and
+# recording time), everything ``plan_ensemble`` takes, and what it records by default.
+SCALARS = OBS.SCALARS
+OBSERVABLES = OBS.NAMES
+DEFAULT_OBSERVABLES = OBS.DEFAULT_OBSERVABLES
 
 
 def log_times(steps: int, per_decade: int = 10) -> np.ndarray:
@@ -59,7 +58,7 @@ def _check_times(times, steps: int, name: str) -> np.ndarray:
     return arr
 
 
-def _check_count(value, name: str, minimum: int, maximum: int = MAX_STEPS) -> int:
+def check_count(value, name: str, minimum: int, maximum: int = MAX_STEPS) -> int:
     if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < minimum:
         raise ValueError(f"{name} must be a whole number >= {minimum}, got {value!r}")
     if value > maximum:
@@ -105,25 +104,29 @@ class EnsemblePlan:
     def data_layout(self, lo: int = 0, hi: int | None = None) -> dict[str, tuple[tuple, type]]:
         """``{name: (shape, dtype)}`` of the output arrays of samples ``lo:hi``."""
         hi = self.samples if hi is None else hi
-        n, nt = hi - lo, len(self.times)
-        lx, ly = self.config.lx, self.config.ly
-        obs = self.observables
-        out: dict[str, tuple[tuple, type]] = {o: ((n, nt), np.float64) for o in obs if o in SCALARS}
-        if "activity" in obs:
-            out["activity"] = ((n, nt, ly), np.int64)
-        if "hamming_hist" in obs:
-            out["hamming_hist"] = ((n, len(self.hamming_windows) - 1, lx + 1), np.int64)
-        if "snapshots" in obs:
-            m = max(0, min(hi, self.snapshot_samples) - lo)
-            out["snapshots"] = ((m, len(self.snapshot_times), ly, lx), np.float64)
-            out["snapshot_bands"] = ((m, len(self.snapshot_times), lx), np.int64)
-        return out
+        sizes = {
+            "sample": hi - lo,
+            "time": len(self.times),
+            "row": self.config.ly,
+            "column": self.config.lx,
+            "snapshot_sample": max(0, min(hi, self.snapshot_samples) - lo),
+            "snapshot_time": len(self.snapshot_times),
+            "window": len(self.hamming_windows) - 1,
+            "distance": self.config.lx + 1,
+        }
+        # the scalars in the plan's order, then the other arrays in the registry's
+        scalars = [OBS.ARRAYS[o] for o in self.observables if o in OBS.SCALARS]
+        rest = [
+            a for o in OBS.OBSERVABLES if o.name in self.observables and o.name not in OBS.SCALARS
+            for a in o.arrays
+        ]  # fmt: skip
+        return {a.name: (OBS.array_shape(a, sizes), a.dtype) for a in scalars + rest}
 
     def empty_data(self, lo: int = 0, hi: int | None = None) -> dict[str, np.ndarray]:
         """Output arrays for samples ``lo:hi`` (all samples by default): scalars NaN (not yet
         recorded), counts and snapshots zero."""
         return {
-            k: np.full(shape, np.nan) if k in SCALARS else np.zeros(shape, dtype)
+            k: np.full(shape, OBS.ARRAYS[k].fill, dtype)
             for k, (shape, dtype) in self.data_layout(lo, hi).items()
         }
 
@@ -163,8 +166,8 @@ def plan_ensemble(
         raise ValueError(f"name must be a str, got {type(name).__name__}")
     if not isinstance(config, ModelConfig):
         raise ValueError(f"config must be a core.ModelConfig, got {type(config).__name__}")
-    steps = _check_count(steps, "steps", 0)
-    samples = _check_count(samples, "samples", 1, MAX_SAMPLES)
+    steps = check_count(steps, "steps", 0)
+    samples = check_count(samples, "samples", 1, MAX_SAMPLES)
     if seed is not None and (
         isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0
     ):
@@ -175,17 +178,19 @@ def plan_ensemble(
     bad = [o for o in obs if o not in OBSERVABLES]
     if bad:
         raise ValueError(f"unknown observable(s) {bad}; allowed: {', '.join(OBSERVABLES)}")
-    if "sigma_cum" in obs and "activity" not in obs:
-        obs = (*obs, "activity")
-    obs = tuple(o for o in obs if o != "sigma_cum")
+    for o in obs:  # a derived observable records what it is computed from instead
+        need = OBS.OBSERVABLE[o].requires
+        if need is not None and need not in obs:
+            obs = (*obs, need)
+    obs = tuple(o for o in obs if OBS.OBSERVABLE[o].arrays)
     lx, ly = config.lx, config.ly
-    if config.lattice == "hierarchical":
-        bad = [o for o in obs if o in ("width", "activity", "snapshots")]
-        if bad:
-            raise ValueError(
-                f"observable(s) {bad} are not defined on the hierarchical lattice; "
-                f"allowed there: avrho, band_density, hamming, hamming_hist"
-            )
+    bad = [o for o in obs if config.lattice not in OBS.OBSERVABLE[o].lattices]
+    if bad:
+        allowed = [o for o in OBS.defined_on(config.lattice) if OBS.OBSERVABLE[o].arrays]
+        raise ValueError(
+            f"observable(s) {bad} are not defined on the {config.lattice} lattice; "
+            f"allowed there: {', '.join(allowed)}"
+        )
     if "avrho" in obs and ly == 1:
         raise ValueError(
             "avrho is undefined for ly=1: every element is on the band (no element off it)"
@@ -197,7 +202,7 @@ def plan_ensemble(
         else np.zeros(0, np.int64)
     )
     snapshot_samples = min(
-        _check_count(snapshot_samples, "snapshot_samples", 0, MAX_SAMPLES), samples
+        check_count(snapshot_samples, "snapshot_samples", 0, MAX_SAMPLES), samples
     )
     if x0 is None:
         x0 = lx // 2

@@ -12,8 +12,9 @@ from typing import Any
 
 import numpy as np
 
+from .. import observables as OBS
 from ..config import ModelConfig
-from .checkpoint import _Check, _check_data
+from .checkpoint import Check, check_data
 from .plan import plan_ensemble
 from .storage import FORMAT, atomic_savez, check_path, read_npz
 
@@ -85,7 +86,8 @@ class EnsembleResult:
         native, checksummed, resumable format). Needs ``pip install 'shearband[xarray]'``.
 
         Every recorded observable is a variable holding exactly ``raw(name)`` (same values,
-        same dtype), on these dimensions:
+        same dtype), with the attributes ``long_name`` and ``units`` and the dimensions of
+        its entry in ``core.observables.OBSERVABLES``:
 
         - scalars (``avrho``, ``band_density``, ``hamming``, ``width``): ``("sample", "time")``;
         - ``activity``: ``("sample", "time", "row")`` (attribute ``column`` = ``x0``);
@@ -120,33 +122,18 @@ class EnsembleResult:
                 return v
             return json.dumps(v)
 
-        names = {
-            "avrho": "mean density off the band",
-            "band_density": "mean density on the band",
-            "hamming": "normalised Hamming distance d / Lx between consecutive bands",
-            "width": "band width (standard deviation of the band's row)",
-            "activity": "passes of the band through each row of column x0",
-            "snapshots": "density field",
-            "snapshot_bands": "band row in each column",
-            "hamming_hist": "counts of Hamming distance d per window of time",
-        }
-        dims = {
-            "activity": ("sample", "time", "row"),
-            "snapshots": ("snapshot_sample", "snapshot_time", "row", "column"),
-            "snapshot_bands": ("snapshot_sample", "snapshot_time", "column"),
-            "hamming_hist": ("sample", "window", "distance"),
-        }
         coords: dict[str, Any] = {
             "sample": np.arange(self.samples, dtype=np.int64),
             "time": np.asarray(self.times, np.int64),
         }
         data_vars = {}
         for name, arr in self.data.items():
-            d = dims.get(name, ("sample", "time"))
+            spec = OBS.ARRAYS[name]  # the registry: dimensions, description, unit
+            d = spec.dims
             for dim, n in zip(d, arr.shape, strict=True):
                 if dim not in coords:
                     coords[dim] = np.arange(n, dtype=np.int64)
-            vattrs = {"long_name": names[name]} if name in names else {}
+            vattrs = {"long_name": spec.description, "units": spec.unit}
             if name == "activity" and "x0" in self.meta:
                 vattrs["column"] = attr(self.meta["x0"])
             data_vars[name] = xr.Variable(d, arr, vattrs)
@@ -188,7 +175,7 @@ def load_result(path: str | os.PathLike) -> EnsembleResult:
     if path.is_dir():
         path = path / "result.npz"
     arrays, meta = read_npz(path, FORMAT, "result")
-    chk = _Check(f"{path}: result")
+    chk = Check(f"{path}: result")
     for k in ("config", "steps", "samples", "seed"):
         if k not in meta:
             chk.fail(k, "is missing")
@@ -226,7 +213,7 @@ def load_result(path: str | os.PathLike) -> EnsembleResult:
         )
     except (ValueError, TypeError, KeyError, OverflowError) as e:
         chk.fail("meta", str(e))
-    _check_data(plan, data, 0, plan.samples, plan.samples, chk, "obs__")
+    check_data(plan, data, 0, plan.samples, plan.samples, chk, "obs__")
     for k in ("config", "steps", "samples", "seed", "format"):
         meta.pop(k)
     return EnsembleResult(config, plan.steps, plan.samples, plan.seed, times, data, meta)

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import contextlib
-import datetime as _dt
 import json
 import math
 import os
@@ -15,53 +13,36 @@ from typing import Any
 import numba
 import numpy as np
 
-from .. import kernels as K
+from .. import observables as OBS
 from .._version import __version__
 from ..batch import BatchState, Recording, as_generator, sample_seeds
 from ..config import ModelConfig, available_memory, check_memory, format_bytes
-from ..tuning import BATCH_BYTES, UNIFORM_BLOCK_BYTES
+from ..tuning import UNIFORM_BLOCK_BYTES
+from .batching import (
+    check_threads,
+    default_batch_size,
+    make_result,
+    merge,
+    numba_threads,
+    progress_bar,
+)
 from .checkpoint import (
     CHECKPOINT_FORMAT,
+    Check,
     CheckpointWarning,
-    _Check,
-    _check_batch,
-    _check_data,
-    _plan_from_dict,
-    _rng_from_state,
+    check_batch,
     check_checkpoint_every,
+    check_data,
+    plan_from_dict,
     read_checkpoint_meta,
+    rng_from_state,
 )
-from .plan import SCALARS, EnsemblePlan, _check_count, plan_ensemble
+from .distributed import run_distributed
+from .plan import EnsemblePlan, check_count, plan_ensemble
 from .result import EnsembleResult
 from .storage import atomic_savez, read_npz
 
-_REC_COLUMN = {
-    "avrho": K.REC_AVRHO,
-    "band_density": K.REC_BAND_DENSITY,
-    "hamming": K.REC_HAMMING,
-    "width": K.REC_WIDTH,
-}
-
-
-@contextlib.contextmanager
-def _numba_threads(threads: int | None):
-    if threads is None:
-        yield
-        return
-    old = numba.get_num_threads()
-    numba.set_num_threads(threads)
-    try:
-        yield
-    finally:
-        numba.set_num_threads(old)
-
-
-def _progress(total: int, enabled: bool, desc: str):
-    if not enabled:
-        return contextlib.nullcontext(None)
-    from tqdm.auto import tqdm
-
-    return tqdm(total=total, desc=desc, unit="step", unit_scale=True, file=sys.stderr)
+_merge = merge  # the old private name (tests merge a batch by hand)
 
 
 def _block_steps(plan: EnsemblePlan, n: int) -> int:
@@ -77,17 +58,8 @@ class BatchRun:
     """Samples ``lo:hi`` of a plan, advanced block by block; resumable from ``state()``."""
 
     _STATE = ("fields", "bands", "prevs", "costs", "totals", "ts", "hams")
-    _REC = (
-        "rec_ptr",
-        "rec_scalars",
-        "act",
-        "rec_act",
-        "snap_ptr",
-        "snap_fields",
-        "snap_bands",
-        "win_ptr",
-        "hist",
-    )
+    # the recording buffers the kernel writes (``core.observables.BUFFERS``, not the times)
+    _REC = tuple(b.name for b in OBS.BUFFERS if b.role == "state")
 
     def __init__(self, plan: EnsemblePlan, lo: int, hi: int) -> None:
         self.plan, self.lo, self.hi = plan, lo, hi
@@ -149,17 +121,8 @@ class BatchRun:
         """This batch's observables (the plan's ``empty_data(lo, hi)`` layout)."""
         plan, rec = self.plan, self.rec
         out = plan.empty_data(self.lo, self.hi)
-        for o in plan.observables:
-            if o in SCALARS:
-                out[o][:] = rec.rec_scalars[:, :, _REC_COLUMN[o]]
-        if "activity" in out:
-            out["activity"][:] = rec.rec_act
-        if "hamming_hist" in out:
-            out["hamming_hist"][:] = rec.hist
-        if "snapshots" in out:
-            m = out["snapshots"].shape[0]
-            out["snapshots"][:] = rec.snap_fields[:m].transpose(0, 1, 3, 2)
-            out["snapshot_bands"][:] = rec.snap_bands[:m]
+        for k, a in out.items():  # every array from its kernel buffer (core.observables)
+            a[:] = OBS.ARRAYS[k].source(rec.buffers, a.shape[0])
         return out
 
     def to_arrays(self) -> tuple[dict[str, np.ndarray], dict[str, Any]]:
@@ -180,7 +143,7 @@ class BatchRun:
         """The batch that ``to_arrays`` saved. Every array's name, shape, dtype and range and
         every entry of ``meta`` is validated first (``_check_batch``): a ``ValueError`` names
         ``where`` and the field, and no kernel ever sees a value a run cannot produce."""
-        chk = _Check(where)
+        chk = Check(where)
         if not isinstance(meta, dict):
             chk.fail("current", f"must be a table, got {type(meta).__name__}")
         known = {"lo", "hi", "done", "started", "rng_states"}
@@ -204,7 +167,7 @@ class BatchRun:
             got[k] = chk.array(arrays, f"state__{k}", getattr(run.state, k))
         for k in cls._REC:
             got[k] = chk.array(arrays, f"rec__{k}", getattr(run.rec, k))
-        _check_batch(plan, lo, hi, done, started, got, chk)
+        check_batch(plan, lo, hi, done, started, got, chk)
         for k in cls._STATE:
             getattr(run.state, k)[...] = got[k]
         for k in cls._REC:
@@ -213,7 +176,7 @@ class BatchRun:
         if not isinstance(states, list) or len(states) != n:
             chk.fail("current.rng_states", f"must be a list of {n} generator states")
         run.rngs = [
-            _rng_from_state(st, chk, f"current.rng_states[{j}]") for j, st in enumerate(states)
+            rng_from_state(st, chk, f"current.rng_states[{j}]") for j, st in enumerate(states)
         ]
         run.ab = run.state.ranges(plan.config.refresh)
         run.done = done
@@ -222,33 +185,10 @@ class BatchRun:
         return run
 
 
-def _run_batch_task(plan: EnsemblePlan, lo: int, hi: int, threads: int | None):
-    """One batch, as a picklable task for a distributed worker."""
-    with _numba_threads(threads):
+def run_batch_task(plan: EnsemblePlan, lo: int, hi: int, threads: int | None):
+    """One batch, as a picklable task for a distributed worker: ``(lo, hi, data)``."""
+    with numba_threads(threads):
         return lo, hi, BatchRun(plan, lo, hi).run()
-
-
-def _default_batch_size(plan: EnsemblePlan, n_threads: int, room: int | None = None) -> int:
-    """Samples per batch: about ``BATCH_BYTES`` of lattices, at least one per thread, and
-    within half of ``room`` bytes (the available memory, when given) even if that means fewer."""
-    c = plan.config
-    per_sample = c.lx * c.ly * (np.dtype(c.dtype).itemsize + 1) + 64 * c.lx
-    bs = min(plan.samples, max(n_threads, BATCH_BYTES // per_sample))
-    if room is not None:
-        bs = min(bs, max(1, room // 2 // per_sample))
-    return bs
-
-
-def _check_threads(threads):
-    if threads is None:
-        return None
-    threads = _check_count(threads, "threads", 1)
-    if threads > numba.config.NUMBA_NUM_THREADS:
-        raise ValueError(
-            f"threads must be <= {numba.config.NUMBA_NUM_THREADS} (the cores numba may use), "
-            f"got {threads}"
-        )
-    return threads
 
 
 def _nbytes(shape, dtype) -> int:
@@ -325,13 +265,13 @@ def prepare_run(
     """Validate ``threads`` and ``batch_size`` and check the memory the run needs against the
     memory available, before anything is allocated or written. Returns ``(threads,
     batch_size)`` with the batch size chosen when it was None."""
-    threads = _check_threads(threads)
+    threads = check_threads(threads)
     n_threads = threads or (1 if distributed else numba.get_num_threads())
     if batch_size is not None:
-        batch_size = min(_check_count(batch_size, "batch_size", 1), plan.samples)
+        batch_size = min(check_count(batch_size, "batch_size", 1), plan.samples)
     else:
         room = None if distributed else available_memory()
-        batch_size = _default_batch_size(plan, n_threads, room)
+        batch_size = default_batch_size(plan, n_threads, room)
     parts = memory_parts(plan, None if distributed else batch_size)
     check_run_memory(parts, plan, batch_size)
     return threads, batch_size
@@ -407,45 +347,17 @@ def run_ensemble(
     )
     command = command if command is not None else " ".join(sys.argv)
     if client is not None:
-        from .distributed import _run_distributed  # dask only when a client is given
-
-        data = _run_distributed(
-            plan, client, threads or 1, None if batch_size is None else bs, progress
-        )
+        data = run_distributed(
+            plan, client, run_batch_task, threads or 1, None if batch_size is None else bs,
+            progress,
+        )  # fmt: skip
         n_threads = threads or 1
     else:
         n_threads = threads or numba.get_num_threads()
         runner = _Runner(plan, bs, command, checkpoint, checkpoint_every)
         runner.info = checkpoint_info
         data = runner.run(threads, progress)
-    return _result(plan, data, command, n_threads)
-
-
-def _result(plan: EnsemblePlan, data, command: str, n_threads: int) -> EnsembleResult:
-    meta = {
-        "version": __version__,
-        "command": command,
-        "created": _dt.datetime.now(_dt.UTC).isoformat(timespec="seconds"),
-        "observables": list(plan.observables),
-        "x0": plan.x0,
-        "snapshot_times": list(plan.snapshot_times),
-        "hamming_windows": list(plan.hamming_windows),
-        "threads": n_threads,
-    }
-    return EnsembleResult(
-        plan.config,
-        plan.steps,
-        plan.samples,
-        plan.seed,
-        np.asarray(plan.times, np.int64),
-        data,
-        meta,
-    )
-
-
-def _merge(data: dict[str, np.ndarray], part: dict[str, np.ndarray], lo: int) -> None:
-    for k, v in part.items():
-        data[k][lo : lo + v.shape[0]] = v
+    return make_result(plan, data, command, n_threads)
 
 
 class _Runner:
@@ -476,8 +388,8 @@ class _Runner:
             self.try_checkpoint()  # the first one at the start: a crash loses no set-up
         last = time.monotonic()
         with (
-            _numba_threads(threads),
-            _progress(plan.steps * plan.samples, progress, "ensemble") as bar,
+            numba_threads(threads),
+            progress_bar(plan.steps * plan.samples, progress, "ensemble") as bar,
         ):
             if bar is not None:
                 bar.update(done_steps)
@@ -496,7 +408,7 @@ class _Runner:
                     if self.checkpoint is not None and time.monotonic() - last >= self.every:
                         self.try_checkpoint()
                         last = time.monotonic()
-                _merge(self.data, run.data(), run.lo)
+                merge(self.data, run.data(), run.lo)
                 self.current = None
         return self.data
 
@@ -545,8 +457,8 @@ class _Runner:
         file is a ``ValueError`` naming the file and the field."""
         path = Path(path)
         meta = read_checkpoint_meta(path)
-        chk = _Check(f"{path}: checkpoint")
-        plan = _plan_from_dict(meta["plan"], chk)
+        chk = Check(f"{path}: checkpoint")
+        plan = plan_from_dict(meta["plan"], chk)
         bs = chk.whole(meta["batch_size"], "batch_size", 1, plan.samples)
         check_run_memory(memory_parts(plan, bs), plan, bs, f"resuming {path}")
         arrays, _ = read_npz(path, CHECKPOINT_FORMAT, "checkpoint")
@@ -579,7 +491,7 @@ class _Runner:
         data = {}
         for k, (shape, dtype) in plan.data_layout().items():
             data[k] = chk.array(arrays, f"data__{k}", np.empty(0, dtype), shape)
-        _check_data(plan, data, 0, plan.samples, finished, chk, "data__")
+        check_data(plan, data, 0, plan.samples, finished, chk, "data__")
         r = cls(plan, bs, meta["command"], path, meta["checkpoint_every"], data=data)
         r.next_lo = next_lo
         if cur is not None:
@@ -603,10 +515,10 @@ def resume_ensemble(
     checkpointing into the same file this often (None: no further checkpoints; the CLI passes
     the interval the checkpoint recorded)."""
     checkpoint_every = check_checkpoint_every(checkpoint_every)
-    threads = _check_threads(threads)
+    threads = check_threads(threads)
     runner = _Runner.load(checkpoint)
     runner.every = checkpoint_every
     if checkpoint_every is None:
         runner.checkpoint = None
     data = runner.run(threads, progress)
-    return _result(runner.plan, data, runner.command, threads or numba.get_num_threads())
+    return make_result(runner.plan, data, runner.command, threads or numba.get_num_threads())

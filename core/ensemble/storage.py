@@ -13,6 +13,7 @@ import re
 import secrets
 import stat
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,7 +67,7 @@ _KINDS = (
 )
 
 
-def _not_regular(path, what: str, mode: int) -> ValueError:
+def not_regular(path, what: str, mode: int) -> ValueError:
     kind = next((name for test, name in _KINDS if test(mode)), "a special file")
     return ValueError(
         f"{path} is {kind}, not a regular file; a shearband {what} is a regular file, and "
@@ -83,12 +84,12 @@ def open_regular(path: str | os.PathLike, what: str):
     path = check_path(path, what)
     st = os.stat(path)
     if not stat.S_ISREG(st.st_mode):
-        raise _not_regular(path, what, st.st_mode)
+        raise not_regular(path, what, st.st_mode)
     fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
     try:
         st = os.fstat(fd)
         if not stat.S_ISREG(st.st_mode):
-            raise _not_regular(path, what, st.st_mode)
+            raise not_regular(path, what, st.st_mode)
         os.set_blocking(fd, True)
         return os.fdopen(fd, "rb")
     except BaseException:
@@ -188,7 +189,7 @@ def output_lock(directory: str | os.PathLike, command: str = "shearband"):
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
-            raise _not_regular(path, "lock file", mode)
+            raise not_regular(path, "lock file", mode)
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -215,13 +216,14 @@ def output_lock(directory: str | os.PathLike, command: str = "shearband"):
         os.close(fd)  # closing drops the flock
 
 
-def remove_stale_tmp(directory: str | os.PathLike) -> list[Path]:
+def remove_stale_tmp(directory: str | os.PathLike[str]) -> list[Path]:
     """Delete ``atomic_savez``'s temporary files under ``directory`` (call it only while
     holding the folder's ``output_lock``); sub-folders with a ``.lock`` of their own are
     output folders of their own and are left to their holder. Returns the files removed."""
     removed = []
-    for root, dirs, files in os.walk(directory):
-        if Path(root) != Path(directory) and LOCK_NAME in files:
+    top = os.fspath(directory)
+    for root, dirs, files in os.walk(top):
+        if Path(root) != Path(top) and LOCK_NAME in files:
             dirs[:] = []
             continue
         for f in files:
@@ -323,7 +325,7 @@ def _digest(arrays: dict[str, np.ndarray]) -> str:
     for k in sorted(arrays):
         a = np.ascontiguousarray(arrays[k])
         h.update(f"{k}\0{a.dtype.str}\0{a.shape}\0".encode())
-        h.update(a.reshape(-1).view(np.uint8))
+        h.update(a.reshape(-1).view(np.uint8).data)
     return h.hexdigest()
 
 
@@ -335,7 +337,7 @@ def atomic_savez(path, arrays: dict[str, np.ndarray], meta: dict[str, Any], comp
     arrays = dict(arrays)
     meta = {**meta, "sha256": _digest(arrays)}
     arrays["meta"] = np.frombuffer(json.dumps(meta).encode(), np.uint8)
-    save = np.savez_compressed if compress else np.savez
+    save: Callable[..., None] = np.savez_compressed if compress else np.savez
     return _atomic_write(path, lambda f: save(f, **arrays))
 
 
@@ -433,7 +435,7 @@ def _load(path, fmt: str, what: str, arrays: bool):
     return meta, out
 
 
-def _read_meta(path: Path, fmt: str, what: str) -> dict[str, Any]:
+def read_meta(path: Path, fmt: str, what: str) -> dict[str, Any]:
     """The JSON ``meta`` member alone (CRC-checked), which must be a table of format ``fmt``."""
     return _load(path, fmt, what, arrays=False)[0]
 

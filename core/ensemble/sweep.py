@@ -58,7 +58,8 @@ from ..config import (
     check_unit,
     check_whole,
 )
-from .checkpoint import _Check, _check_data
+from .batching import check_threads, make_result, merge, progress_bar
+from .checkpoint import Check, check_data
 from .estimate import format_duration, plan_seconds
 from .plan import (
     DEFAULT_OBSERVABLES,
@@ -66,19 +67,11 @@ from .plan import (
     MAX_SEED,
     OBSERVABLES,
     EnsemblePlan,
-    _check_count,
+    check_count,
     plan_ensemble,
 )
-from .runner import (
-    _check_threads,
-    _merge,
-    _progress,
-    _result,
-    _run_batch_task,
-    check_run_memory,
-    memory_parts,
-)
-from .storage import _not_regular, atomic_savez, check_path, output_lock, read_npz
+from .runner import check_run_memory, memory_parts, run_batch_task
+from .storage import atomic_savez, check_path, not_regular, output_lock, read_npz
 
 CHUNK_FORMAT = "shearband-chunk-1"
 
@@ -127,6 +120,7 @@ def _grid_values(key: str, value) -> list[tuple[Any, Any]]:
         )
     out = []
     for raw in values:
+        v: Any
         try:
             if key in CHOICES:
                 v = check_choice(raw, key, CHOICES[key])
@@ -221,7 +215,15 @@ class Sweep:
         keys = sorted(grid)
         values = [_grid_values(k, grid[k]) for k in keys]
         n = math.prod(len(v) for v in values)
-        cap = MAX_POINTS if max_points == "default" else max_points
+        cap: int | None
+        if isinstance(max_points, str):
+            if max_points != "default":
+                raise ValueError(
+                    f"max_points must be a whole number, None or 'default', got {max_points!r}"
+                )
+            cap = MAX_POINTS
+        else:
+            cap = max_points
         if cap is not None and n > cap:
             sizes = " x ".join(f"{k}: {len(v)}" for k, v in zip(keys, values, strict=True))
             raise ValueError(
@@ -260,7 +262,7 @@ class Sweep:
         try:
             mode = os.stat(path).st_mode
             if not (stat.S_ISREG(mode) or stat.S_ISFIFO(mode)):
-                raise _not_regular(path, "sweep file", mode)
+                raise not_regular(path, "sweep file", mode)
             with open(path, "rb") as f:
                 raw = f.read(MAX_SWEEP_FILE_BYTES + 1)
             if len(raw) > MAX_SWEEP_FILE_BYTES:
@@ -312,12 +314,12 @@ def _read_chunk(path: Path, point: EnsemblePlan, lo: int, hi: int) -> dict[str, 
         return None
     try:
         arrays, meta = read_npz(path, CHUNK_FORMAT, "chunk")
-        chk = _Check(f"{path}: chunk")
+        chk = Check(f"{path}: chunk")
         if meta.get("plan") != point.to_dict():
             chk.fail("plan", "belongs to another sweep configuration")
         if meta.get("lo") != lo or meta.get("hi") != hi:
             chk.fail("lo", f"holds samples {meta.get('lo')}:{meta.get('hi')}, expected {lo}:{hi}")
-        _check_data(point, arrays, lo, hi, hi, chk, "")
+        check_data(point, arrays, lo, hi, hi, chk, "")
     except ValueError as e:
         bad = path.with_suffix(".corrupt")
         os.replace(path, bad)
@@ -349,9 +351,9 @@ def run_sweep(
     out = check_path(out, "out")
     command = command if command is not None else " ".join(sys.argv)
     if client is None:
-        threads = _check_threads(threads)
+        threads = check_threads(threads)
     elif threads is not None:
-        threads = _check_count(threads, "threads", 1)
+        threads = check_count(threads, "threads", 1)
     with output_lock(out, command):
         return _run_sweep(sweep, out, client, threads, progress, command)
 
@@ -384,7 +386,7 @@ def _run_sweep(sweep, out, client, threads, progress, command):
             todo.append((point, lo, hi))
             left[point.name] += 1
         else:
-            _merge(data[point.name], part, lo)
+            merge(data[point.name], part, lo)
             reused += 1
     total = sum(p.steps * p.samples for p in sweep.points)
     done_steps = total - sum(p.steps * (hi - lo) for p, lo, hi in todo)
@@ -398,15 +400,15 @@ def _run_sweep(sweep, out, client, threads, progress, command):
             "version": __version__,
         }
         atomic_savez(_chunk_path(out, point, lo, hi), part, meta)
-        _merge(data[point.name], part, lo)
+        merge(data[point.name], part, lo)
         left[point.name] -= 1
 
-    with _progress(total, progress, "sweep") as bar:
+    with progress_bar(total, progress, "sweep") as bar:
         if bar is not None:
             bar.update(done_steps)
         if client is None:
             for point, lo, hi in todo:
-                _, _, part = _run_batch_task(point, lo, hi, threads)
+                _, _, part = run_batch_task(point, lo, hi, threads)
                 finish_chunk(point, lo, hi, part)
                 if bar is not None:
                     bar.update(point.steps * (hi - lo))
@@ -416,7 +418,7 @@ def _run_sweep(sweep, out, client, threads, progress, command):
             futures = {}
             for point, lo, hi in todo:
                 f = client.submit(
-                    _run_batch_task, point, lo, hi, threads or 1, pure=False, retries=3
+                    run_batch_task, point, lo, hi, threads or 1, pure=False, retries=3
                 )
                 futures[f] = point
             for f in as_completed(list(futures)):
@@ -428,7 +430,7 @@ def _run_sweep(sweep, out, client, threads, progress, command):
                     bar.update(point.steps * (hi - lo))
     for point in sweep.points:
         assert left[point.name] == 0
-        result = _result(point, data[point.name], command, threads or 1)
+        result = make_result(point, data[point.name], command, threads or 1)
         result.meta["sweep_point"] = point.name
         result.save(out / f"{point.name}.npz")
     return {"computed": len(todo), "reused": reused, "points": len(sweep.points)}
