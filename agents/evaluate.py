@@ -2,7 +2,8 @@
 
     python -m agents.evaluate agents/models/ppo_16x16.safetensors --seeds 100000:100100 --json
 
-Every policy plays one episode on each seed ``A ... B-1`` in one native vector env (the same
+Every policy plays one episode on each seed ``A ... B-1`` (or each of ``fresh:N``, N seeds
+drawn from OS entropy: ``shear_env.checks.parse_seeds``) in one native vector env (the same
 initial fields and uniforms for all: common random numbers); PPO acts deterministically (the
 mean action). The best constant range is searched on the *training* seeds
 (``agents.baselines.TRAIN_SEEDS``), never on the evaluation seeds. The model is loaded with
@@ -24,22 +25,34 @@ standard error ``sqrt(sem_ppo^2 + sem_base^2)``, the paired one (per-seed differ
 whether the difference exceeds three combined standard errors.
 
 A ``ShearBand-v1`` model (``agents.ppo``) is evaluated by ``evaluate_v1`` against every
-reference solver of ``shear_env.reference`` (noop, random, best constant, tuned StressGuard,
+reference solver of ``V1_REFERENCES`` (noop, random, best constant, tuned StressGuard,
 open-loop and per-condition schedules, greedy, two-step greedy, the rollout planner), all on
 the same seeds (common random numbers; the solvers' tuned parameters are read from
 ``benchmarks/results/reference_v1.json``, or tuned on seeds 0:64 when missing there), on the
 default condition distribution and, with ``--corners``, at the four corner conditions
-(``rho_init`` in {0, 0.3} x ``stress_limit`` in {0.45, 0.6}):
+(``rho_init`` in {0, 0.3} x ``stress_limit`` in {0.45, 0.6}). PPO plays through the solvers'
+own loop (``shear_env.reference.run_episodes`` with ``reference.ObservationPolicy``), so it is
+scored exactly as they are. The protocol (``docs/benchmark.md``) uses fresh seeds:
 
     python -m agents.evaluate agents/models/ShearBand-v1_16x16_greedyprior.safetensors \
-        --seeds 100000:100200 --corners --force \
+        --seeds fresh:200 --corners --force \
         --out agents/models/ShearBand-v1_16x16_greedyprior.eval.json
 
+(the corners then use the same fresh seeds; ``--corner-seeds`` may not mix published seeds
+with fresh ones). Evaluation seeds that overlap the tuning seeds 0:64 (v1) or the training
+seeds ``--train-seeds`` (v0) are refused unless ``--allow-tuning-seeds``.
+
 Its JSON gives per condition set the return, normalised return, cost and dead-time fraction
-(mean and standard error) of every policy, the per-episode returns, PPO's paired differences
-with each solver (mean, paired standard error, z), the checks (beats every model-free rule by
-more than three paired standard errors; not worse than greedy, paired z > -2) and the
-fraction of the greedy-to-planner gap that PPO closes.
+(mean and standard error) of every policy, ``scores`` (``shear_env.scoring.score``: the
+normalised mean with its stratified-bootstrap 95 % interval, the IQM of the per-episode
+normalised returns with its interval, paired differences against greedy and the planner;
+the same numbers ``python -m shear_env.reference`` gives for the same returns), the
+per-episode returns, PPO's paired differences with each solver (mean, paired standard error,
+z), the checks (beats every model-free rule by more than three paired standard errors; not
+worse than greedy, paired z > -2) and the fraction of the greedy-to-planner gap that PPO
+closes; with ``--corners`` also ``corners_aggregate``, the scores over the four corners with
+the corners as strata. ``seed_source`` / ``corner_seed_source`` say whether the seeds were
+fresh.
 """
 
 from __future__ import annotations
@@ -48,6 +61,7 @@ import argparse
 import json
 import math
 import warnings
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -76,31 +90,52 @@ from agents.policy_io import (
     repo_path,
 )
 from core.ensemble.storage import atomic_write_text
-from shear_env import ENV_ID, MAX_EPISODE_STEPS
-from shear_env.checks import MAX_EPISODES, check_output, check_seed_range
+from shear_env import ENV_ID, ENV_ID_V1, MAX_EPISODE_STEPS, scoring
+from shear_env.checks import (
+    MAX_EPISODES,
+    TUNING_SEEDS,
+    check_not_tuning,
+    check_output,
+    check_seed_range,
+    is_fresh,
+    seeds_record,
+)
+from shear_env.checks import parse_seeds as _parse_seeds
 from shear_env.policies import ConstantRange
 
 POLICY_ORDER = ("ppo", "noop", "random", "best_constant", "schedule")
-ENV_ID_V1 = "ShearBand-v1"
 # the reference solvers of ShearBand-v1 and those that never look at the state's evolution
 V1_REFERENCES = ("noop", "random", "constant", "guard", "openloop", "percondition", "greedy",
                  "greedy2", "planner")  # fmt: skip
 V1_MODEL_FREE = ("constant", "guard", "openloop", "percondition")
 V1_CORNERS = tuple({"rho_init": r, "stress_limit": L} for r in (0.0, 0.3) for L in (0.45, 0.6))
 V1_TUNED = Path(__file__).resolve().parents[1] / "benchmarks" / "results" / "reference_v1.json"
-V1_TUNE_SEEDS = range(0, 64)
+V1_TUNE_SEEDS = TUNING_SEEDS
 
 
-def parse_seeds(text: str, what: str = "seeds") -> range:
-    """``"A:B"`` -> ``range(A, B)``: at most ``shear_env.checks.MAX_EPISODES`` seeds, all
-    below ``2**63`` (ValueError otherwise)."""
-    try:
-        a, b = (int(v) for v in text.split(":"))
-    except ValueError:
-        raise ValueError(f"{what} must look like A:B (seeds A ... B-1), got {text!r}") from None
-    if not 0 <= a < b:
-        raise ValueError(f"{what} A:B need 0 <= A < B, got {text!r}")
-    return check_seed_range(range(a, b), what)
+def parse_seeds(text: str, what: str = "seeds", fresh: bool = True) -> Sequence[int]:
+    """``shear_env.checks.parse_seeds``: ``"A:B"`` -> ``range(A, B)`` (at most
+    ``MAX_EPISODES`` seeds, all below ``2**63``), ``"fresh:N"`` -> N seeds from OS entropy
+    (unless ``fresh`` is False); ValueError otherwise."""
+    return _parse_seeds(text, what, fresh=fresh)
+
+
+def _check_seeds(seeds: Any, what: str) -> None:
+    """A non-empty range ``A:B`` with ``0 <= A < B``, or a ``fresh:N`` draw (ValueError)."""
+    if is_fresh(seeds):
+        return
+    if not isinstance(seeds, range) or len(seeds) == 0 or seeds.step != 1 or seeds.start < 0:
+        raise ValueError(
+            f"{what} must be a non-empty range A:B with 0 <= A < B, or fresh:N, got {seeds!r}"
+        )
+    check_seed_range(seeds, what)
+
+
+def _span(seeds: Sequence[int]) -> list[int]:
+    """How a result lists its seeds: ``[A, B]`` for a range, every seed for a fresh draw."""
+    if isinstance(seeds, range):
+        return [seeds.start, seeds.stop]
+    return [int(s) for s in seeds]
 
 
 MAX_GRID = 100_000  # constant ranges in the grid search
@@ -175,10 +210,10 @@ def evaluate(
     ``.zip``, which RUNS ITS PICKLES), a loaded policy, or ``None`` (baselines only).
     ``env_kwargs`` and ``max_episode_steps`` default to the model's env. Everything is checked
     (ValueError) before the baseline search starts."""
-    for name, r in (("seeds", seeds), ("train seeds", train_seeds)):
-        if not isinstance(r, range) or len(r) == 0 or r.step != 1 or r.start < 0:
-            raise ValueError(f"{name} must be a non-empty range A:B with 0 <= A < B, got {r!r}")
-        check_seed_range(r, name)
+    _check_seeds(seeds, "seeds")
+    if not isinstance(train_seeds, range) or is_fresh(train_seeds):
+        raise ValueError(f"train seeds must be a non-empty range A:B, got {train_seeds!r}")
+    _check_seeds(train_seeds, "train seeds")
     grid_step = check_grid_step(grid_step)
     policy = None
     if model is not None:
@@ -218,8 +253,8 @@ def evaluate(
         descriptions["ppo"] = f"PPO ({Path(policy.path).name}), deterministic actions"
     policies["noop"] = noop(env_kwargs)
     descriptions["noop"] = "the paper's refresh range [0, 1] at every step"
-    policies["random"] = RandomPolicy(seeds.start)
-    descriptions["random"] = f"uniform actions in [-1, 1]^2 (generator seeded {seeds.start})"
+    policies["random"] = RandomPolicy(seeds[0])
+    descriptions["random"] = f"uniform actions in [-1, 1]^2 (generator seeded {seeds[0]})"
     policies["best_constant"] = ConstantRange(search.a, search.b, mode)
     descriptions["best_constant"] = (
         f"[{search.a:g}, {search.b:g}] at every step: the best of {len(search.ranked)} constant "
@@ -257,7 +292,8 @@ def evaluate(
         "env_id": env_id,
         "env_kwargs": env_kwargs,
         "max_episode_steps": max_episode_steps,
-        "seeds": [seeds.start, seeds.stop],
+        "seeds": _span(seeds),
+        "seed_source": seeds_record(seeds),
         "n_episodes": len(seeds),
         "best_constant_search": {
             "a": search.a,
@@ -275,31 +311,19 @@ def evaluate(
 # --- ShearBand-v1 ------------------------------------------------------------------------------
 
 
-def play_episodes(act, bench, seeds, options: dict[str, Any] | None = None) -> dict[str, Any]:
+def play_episodes(
+    act, bench, seeds, options: dict[str, Any] | None = None, name: str = "ppo"
+) -> dict[str, Any]:
     """One episode per seed of ``act(obs, env) -> actions`` in one ``ShearBand-v1`` vector env,
-    with the per-episode statistics of ``shear_env.reference.run_episodes`` (return, cost,
-    dead-time fraction, upper bound, conditions), so a policy that reads observations is
-    scored exactly as the solvers are."""
+    played by the solvers' own loop (``shear_env.reference.run_episodes`` with
+    ``reference.ObservationPolicy``): the same per-episode statistics (return, cost, dead-time
+    fraction, upper bound, conditions), so a policy that reads observations is scored exactly
+    as the solvers are."""
     from shear_env import reference
 
-    env = bench.make(len(seeds))
-    obs, info = bench.reset(env, seeds, options)
-    view = reference.env_view(env)
-    ly = view.state.config.ly
-    bound = (ly - 1) * (1.0 - np.asarray(info["avrho"], np.float64))
-    n = view.n
-    ret, cost, dead = np.zeros(n), np.zeros(n), np.zeros(n)
-    limits, rho_inits = view.limits.copy(), view.rho_inits.copy()
-    for _ in range(view.budget):
-        obs, r, term, trunc, info = env.step(act(obs, env))
-        ret += r
-        cost += info["cost"]
-        dead += np.asarray(info["hamming"]) == 0.0
-    if not (np.all(term) or np.all(trunc)):
-        raise RuntimeError("the episodes did not end together after the budget")
-    env.close()
-    return {"return": ret, "cost": cost, "dead_time": dead / view.budget,
-            "upper_bound": bound, "rho_init": rho_inits, "stress_limit": limits}  # fmt: skip
+    look = int(len(reference.LOOKAHEAD_VALUES)) if bench.kwargs.get("lookahead") else 0
+    policy = reference.ObservationPolicy(act, name=name, dps_per_step=look)
+    return reference.run_episodes(bench, policy, seeds, options)
 
 
 def v1_tuned_params(env_kwargs: dict[str, Any], path: Path = V1_TUNED) -> dict[str, Any]:
@@ -321,31 +345,37 @@ def v1_tuned_params(env_kwargs: dict[str, Any], path: Path = V1_TUNED) -> dict[s
             f"{V1_TUNE_SEEDS.stop}"}  # fmt: skip
 
 
-# Per-episode return differences below this count as zero: two policies that pick tied
-# refreshes (equal in exact arithmetic) differ by the float32 rounding of the Box action's
-# refresh value, 2**-26 ~ 1.5e-8 per step; meaningful differences are 1e-3 and up.
-RETURN_TOL = 1e-6
+# Per-episode return differences below this count as zero (``shear_env.scoring.RETURN_TOL``):
+# two policies that pick tied refreshes (equal in exact arithmetic) differ by the float32
+# rounding of the Box action's refresh value, 2**-26 ~ 1.5e-8 per step.
+RETURN_TOL = scoring.RETURN_TOL
 
 
 def _paired(a: np.ndarray, b: np.ndarray) -> dict[str, float | None]:
-    """``shear_env.reference.paired(a, b)`` with per-episode differences within
-    ``RETURN_TOL`` counted as zero: the same return reached through tied refreshes differs by
-    float32 rounding only, and would otherwise give a huge z for a difference of 1e-8."""
+    """``shear_env.scoring.paired(a, b)``: per-episode differences within ``RETURN_TOL``
+    counted as zero (the same return reached through tied refreshes differs by float32
+    rounding only, and would otherwise give a huge z for a difference of 1e-8)."""
+    return scoring.paired(a, b, RETURN_TOL)
+
+
+def _v1_condition(policy, bench, seeds, options, tuned, reps=scoring.REPS) -> dict[str, Any]:
     from shear_env import reference
 
-    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
-    return reference.paired(np.where(np.abs(a - b) <= RETURN_TOL, b, a), b)
-
-
-def _v1_condition(policy, bench, seeds, options, tuned) -> dict[str, Any]:
-    from shear_env import reference
-
+    # a searching agent (``shortlist_search``) counts its own band searches in its module's
+    # ``dp_count`` (a total over the batch): add its mean per episode to the observation's
+    module = getattr(policy, "module", None)
+    before = int(getattr(module, "dp_count", 0) or 0)
     results = {"ppo": play_episodes(lambda obs, env: policy.predict(obs)[0], bench, seeds,
                                     options)}  # fmt: skip
+    searched = int(getattr(module, "dp_count", 0) or 0) - before
+    if searched:
+        agent = results["ppo"]
+        agent["dp_count"] = agent["dp_count"] + searched / len(agent["dp_count"])
     for name in V1_REFERENCES:
         pol = reference.build_policy(name, tuned)
         results[name] = reference.run_episodes(bench, pol, seeds, options)
     summary = reference.summarise(results)
+    scores = scoring.score({k: v["return"] for k, v in results.items()}, reps=reps)
     ppo = results["ppo"]["return"]
     paired = {name: _paired(ppo, results[name]["return"]) for name in V1_REFERENCES}
     greedy, plan = results["greedy"]["return"], results["planner"]["return"]
@@ -359,9 +389,12 @@ def _v1_condition(policy, bench, seeds, options, tuned) -> dict[str, Any]:
     z = paired["greedy"]["z"]
     checks["not_worse_than_greedy_z_gt_-2"] = bool(z is None or z > -2.0)
     return {
-        "seeds": [int(seeds[0]), int(seeds[-1]) + 1],
+        "agent_kind": getattr(policy, "kind", None),  # the row "ppo" is the agent, whatever kind
+        "seeds": _span(seeds),
+        "seed_source": seeds_record(seeds),
         "options": options or {},
         "policies": summary["policies"],
+        "scores": scores,
         "ppo_minus": paired,
         "gap_fraction": float((ppo - greedy).mean()) / den if den else None,
         "checks": checks,
@@ -371,15 +404,17 @@ def _v1_condition(policy, bench, seeds, options, tuned) -> dict[str, Any]:
 
 def evaluate_v1(
     model: str | Path | LoadedPolicy,
-    seeds: range,
+    seeds: Sequence[int],
     env_kwargs: dict[str, Any] | None = None,
     corners: bool = False,
-    corner_seeds: range | None = None,
+    corner_seeds: Sequence[int] | None = None,
     tuned_path: Path = V1_TUNED,
+    reps: int = scoring.REPS,
 ) -> dict[str, Any]:
     """A ``ShearBand-v1`` policy against every reference solver (see the module docstring):
     ``seeds`` on the default condition distribution and, with ``corners``, ``corner_seeds``
-    (default: the first 100 of ``seeds``) at each corner condition."""
+    (default: the first 100 of ``seeds``, or all of them if they are fresh) at each corner
+    condition; ``reps``: bootstrap resamples of the scores' intervals."""
     from shear_env import reference
 
     for name, r in (("seeds", seeds), ("corner seeds", corner_seeds)):
@@ -408,17 +443,35 @@ def evaluate_v1(
         "env_kwargs": kw,
         "tuned": tuned,
         "model_free": list(V1_MODEL_FREE),
-        "default": _v1_condition(policy, bench, list(seeds), None, tuned["params"]),
+        "default": _v1_condition(policy, bench, seeds, None, tuned["params"], reps),
     }
     if corners:
-        cs = list(corner_seeds if corner_seeds is not None else seeds[:100])
+        if corner_seeds is not None:
+            cs = corner_seeds
+        else:
+            cs = seeds if is_fresh(seeds) else list(seeds)[:100]
         out["corners"] = {
             f"rho_init={c['rho_init']:g},stress_limit={c['stress_limit']:g}": _v1_condition(
-                policy, bench, cs, c, tuned["params"]
+                policy, bench, cs, c, tuned["params"], reps
             )
             for c in V1_CORNERS
         }
+        out["corners_aggregate"] = corners_aggregate(out["corners"], reps)
     return out
+
+
+def corners_aggregate(corners: dict[str, dict[str, Any]], reps: int = scoring.REPS) -> Any:
+    """``shear_env.scoring.score`` over the episodes of every corner, the corners as strata
+    (rliable's runs x tasks; they hold the same number of episodes)."""
+    runs = list(corners.values())
+    k = len(runs[0]["returns"]["noop"])
+    names = list(runs[0]["returns"])
+    returns = {n: np.concatenate([np.asarray(r["returns"][n], np.float64) for r in runs])
+               for n in names}  # fmt: skip
+    strata = [np.arange(i * k, (i + 1) * k) for i in range(len(runs))]
+    res = scoring.score(returns, strata=strata, reps=reps)
+    res["corners"] = list(corners)
+    return res
 
 
 def format_table_v1(result: dict[str, Any]) -> str:
@@ -429,17 +482,34 @@ def format_table_v1(result: dict[str, Any]) -> str:
             f"{m['mean']:.3f} +- {m['se']:.3f}" if m.get("se") is not None else f"{m['mean']:.3f}"
         )
 
+    def ci(m):
+        if not m or m.get("value") is None:
+            return "-"
+        lo, hi = m["ci"]
+        if lo is None or hi is None or lo == hi:
+            return f"{m['value']:.3f}"
+        return f"{m['value']:.3f} [{lo:.3f}, {hi:.3f}]"
+
     rows = [f"{result['model']}  {result['env_kwargs']}"]
     sets = {"default": result["default"], **result.get("corners", {})}
     for label, res in sets.items():
-        rows.append(f"[{label}] seeds {res['seeds'][0]}:{res['seeds'][1]}")
-        rows.append(f"  {'policy':<14}{'return':>18}{'normalised':>18}{'cost':>18}"
-                    f"{'dead time':>18}{'ppo - it (z)':>22}")  # fmt: skip
+        src = res.get("seed_source") or {}
+        where = (f"{src['source']} (fresh)" if src.get("fresh")
+                 else f"{res['seeds'][0]}:{res['seeds'][1]}")  # fmt: skip
+        rows.append(f"[{label}] seeds {where}")
+        rows.append(f"  {'policy':<14}{'return':>18}{'normalised mean [95% CI]':>27}"
+                    f"{'IQM [95% CI]':>27}{'cost':>18}{'dead time':>18}"
+                    f"{'ppo - it (z)':>22}")  # fmt: skip
+        scores = (res.get("scores") or {}).get("policies", {})
         for name, row in res["policies"].items():
             pm = res["ppo_minus"].get(name)
             diff = "" if pm is None else f"{pm['mean']:+.4f} ({_num(pm['z'], '.1f')})"
-            cells = [fmt(row.get(k)) for k in ("return", "normalised", "cost", "dead_time")]
-            rows.append(f"  {name:<14}" + "".join(f"{c:>18}" for c in cells) + f"{diff:>22}")
+            sc = scores.get(name, {})
+            cells = [ci(sc.get("normalised_mean")), ci(sc.get("iqm"))]
+            rest = [fmt(row.get(k)) for k in ("cost", "dead_time")]
+            rows.append(f"  {name:<14}{fmt(row.get('return')):>18}"
+                        + "".join(f"{c:>27}" for c in cells)
+                        + "".join(f"{c:>18}" for c in rest) + f"{diff:>22}")  # fmt: skip
         rows.append(f"  gap fraction closed: {_num(res['gap_fraction'], '.3f')};  checks: "
                     + ", ".join(f"{k}={v}" for k, v in res["checks"].items()))  # fmt: skip
     return "\n".join(rows)
@@ -477,7 +547,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument(
         "--seeds",
         default=f"{HELD_OUT_START}:{HELD_OUT_START + 100}",
-        help=f"held-out seeds A:B (at most {MAX_EPISODES})",
+        help=f"evaluation seeds A:B, or fresh:N (N seeds from OS entropy, the protocol's "
+        f"choice; at most {MAX_EPISODES})",
     )
     ap.add_argument("--json", action="store_true", help="print the result as (strict) JSON")
     ap.add_argument(
@@ -501,30 +572,63 @@ def main(argv: list[str] | None = None) -> None:
     )
     ap.add_argument(
         "--corner-seeds",
-        default=f"{HELD_OUT_START}:{HELD_OUT_START + 100}",
-        help="ShearBand-v1: the seeds A:B of each corner condition",
+        default=None,
+        help="ShearBand-v1: the seeds A:B (or fresh:N) of each corner condition (default: "
+        f"the --seeds if they are fresh, else {HELD_OUT_START}:{HELD_OUT_START + 100}); fresh "
+        "and non-fresh seeds are not mixed",
+    )
+    ap.add_argument(
+        "--allow-tuning-seeds",
+        action="store_true",
+        help="evaluate on seeds that overlap the tuning seeds (v1: 0:64) or --train-seeds (v0); "
+        "refused otherwise",
+    )
+    ap.add_argument(
+        "--bootstrap-reps",
+        type=int,
+        default=scoring.REPS,
+        help=f"ShearBand-v1: bootstrap resamples of the scores' intervals (default {scoring.REPS})",
     )
     _cli.add_trust_pickle(ap)
     args = ap.parse_args(argv)
     _cli.start_single_threaded()
     try:
         seeds = parse_seeds(args.seeds, "--seeds")
-        train_seeds = parse_seeds(args.train_seeds, "--train-seeds")
-        corner_seeds = parse_seeds(args.corner_seeds, "--corner-seeds")
+        train_seeds = parse_seeds(args.train_seeds, "--train-seeds", fresh=False)
+        assert isinstance(train_seeds, range)
+        corner_seeds = None
+        if args.corner_seeds is not None:
+            corner_seeds = parse_seeds(args.corner_seeds, "--corner-seeds")
+            if is_fresh(corner_seeds) != is_fresh(seeds):
+                raise ValueError(
+                    f"--seeds {args.seeds} and --corner-seeds {args.corner_seeds} mix fresh "
+                    "seeds with fixed ones; give both as fresh:N, or leave --corner-seeds out "
+                    "(the corners then use the --seeds)"
+                )
+        elif not is_fresh(seeds):
+            corner_seeds = range(HELD_OUT_START, HELD_OUT_START + 100)
+        if isinstance(args.bootstrap_reps, bool) or args.bootstrap_reps < 1:
+            raise ValueError(f"--bootstrap-reps must be >= 1, got {args.bootstrap_reps}")
         grid_step = check_grid_step(args.grid_step)
         out = None
         if args.out is not None:
             inputs = (*model_inputs(args.model), V1_TUNED)
             out = check_out(args.out, args.force, inputs)
         policy = load_policy(args.model, trust=args.trust_pickle)
-        if seeds.start < HELD_OUT_START:
+        if isinstance(seeds, range) and seeds.start < HELD_OUT_START:
             warnings.warn(
                 f"seeds below {HELD_OUT_START} may overlap the training or validation seeds; "
                 "held-out results need seeds >= that",
                 stacklevel=1,
             )
-        if policy.env.get("id") == ENV_ID_V1:
-            result = evaluate_v1(policy, seeds, corners=args.corners, corner_seeds=corner_seeds)
+        v1 = policy.env.get("id") == ENV_ID_V1
+        tuning = V1_TUNE_SEEDS if v1 else train_seeds
+        check_not_tuning(seeds, tuning, "--seeds", allow=args.allow_tuning_seeds)
+        if v1 and args.corners and corner_seeds is not None:
+            check_not_tuning(corner_seeds, tuning, "--corner-seeds", allow=args.allow_tuning_seeds)
+        if v1:
+            result = evaluate_v1(policy, seeds, corners=args.corners, corner_seeds=corner_seeds,
+                                 reps=args.bootstrap_reps)  # fmt: skip
             table = format_table_v1(result)
         else:
             result = evaluate(policy, seeds, train_seeds=train_seeds, grid_step=grid_step)

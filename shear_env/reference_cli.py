@@ -1,7 +1,8 @@
 """The command line of the reference solvers: ``python -m shear_env.reference``.
 
-Parses the seeds, options and env kwargs, tunes what is missing from the ``--out`` cache,
-runs every policy on the same episodes, prints the table and writes the JSON (and figures).
+Parses the seeds (``shear_env.checks.parse_seeds``: ``A:B`` or ``fresh:N``), options and env
+kwargs, tunes what is missing from the ``--out`` cache, runs every policy on the same episodes,
+scores them (``shear_env.scoring``), prints the table and writes the JSON (and figures).
 The solvers themselves are ``shear_env.reference``; ``tune`` and ``Bench`` are looked up
 there at call time (tests replace them to show that arguments are checked first).
 """
@@ -26,7 +27,16 @@ from core.ensemble.storage import atomic_write_text
 from core.strict_json import json_safe
 
 from . import reference as R
-from .checks import check_output, check_output_dir, check_seed_range
+from . import scoring
+from .checks import (
+    TUNING_SEEDS,
+    check_not_tuning,
+    check_output,
+    check_output_dir,
+    is_fresh,
+    parse_seeds,
+    seeds_record,
+)
 from .logs import configure_logging
 from .policies import constant_grid
 from .reference import (
@@ -38,7 +48,6 @@ from .reference import (
     POLICIES,
     TUNED,
     V0_POLICIES,
-    _initial_view,
     build_policy,
     env_view,
     run_episodes,
@@ -46,30 +55,28 @@ from .reference import (
 )
 
 log = logging.getLogger("shear_env.reference")  # also when run as __main__
+#: the solvers' module, its names looked up at call time (tests replace ``tune`` and ``Bench``;
+#: ``tune`` and ``_initial_view`` come through its lazy ``__getattr__``)
+_R: Any = R
 
 
 # --- CLI ---------------------------------------------------------------------------------------
-def _parse_range(text: str, what: str) -> range:
+def _seeds(text: str) -> Sequence[int]:
+    """``--seeds``: ``A:B`` or ``fresh:N`` (``shear_env.checks.parse_seeds``)."""
     try:
-        lo, hi = (int(p) for p in text.split(":"))
-    except ValueError:
-        raise argparse.ArgumentTypeError(
-            f"{what} must be a range START:STOP of whole numbers (e.g. 100000:100200), got {text!r}"
-        ) from None
-    if lo < 0 or hi <= lo:
-        raise argparse.ArgumentTypeError(f"{what} must satisfy 0 <= START < STOP, got {text!r}")
-    try:
-        return check_seed_range(range(lo, hi), what)
+        return parse_seeds(text, "--seeds")
     except ValueError as e:
         raise argparse.ArgumentTypeError(str(e)) from None
 
 
-def _seeds(text: str) -> range:
-    return _parse_range(text, "--seeds")
-
-
 def _tune_seeds(text: str) -> range:
-    return _parse_range(text, "--tune-seeds")
+    """``--tune-seeds``: ``A:B`` only (the tuning is cached and must be reproducible)."""
+    try:
+        r = parse_seeds(text, "--tune-seeds", fresh=False)
+    except ValueError as e:
+        raise argparse.ArgumentTypeError(str(e)) from None
+    assert isinstance(r, range)
+    return r
 
 
 def _kv(text: str, what: str) -> dict[str, Any]:
@@ -140,12 +147,35 @@ def _policy_list(text: str) -> list[str]:
 def build_parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(
         prog="python -m shear_env.reference",
-        description="Reference solvers of ShearBand-v1 (and v0) on held-out seeds: a table of "
-        "returns, normalised returns, costs and dead time.",
+        description="Reference solvers of ShearBand-v1 (and v0), every policy on the same seeds: "
+        "a table of the scores (shear_env.scoring: normalised mean and IQM with bootstrap "
+        "intervals, paired differences to greedy and the planner), returns, costs and dead time.",
     )
     ap.add_argument("--env", default=ENV_V1, choices=ENVS, help="the env id")
-    ap.add_argument("--seeds", type=_seeds, default=range(100000, 100200), help="START:STOP")
-    ap.add_argument("--tune-seeds", type=_tune_seeds, default=range(0, 64), help="START:STOP")
+    ap.add_argument(
+        "--seeds",
+        type=_seeds,
+        default=range(100000, 100200),
+        help="evaluation seeds: START:STOP, or fresh:N (N seeds drawn from OS entropy, none in a "
+        "published range; the protocol's choice, see docs/benchmark.md); default 100000:100200",
+    )
+    ap.add_argument(
+        "--tune-seeds",
+        type=_tune_seeds,
+        default=TUNING_SEEDS,
+        help=f"tuning seeds START:STOP (default {TUNING_SEEDS.start}:{TUNING_SEEDS.stop})",
+    )
+    ap.add_argument(
+        "--allow-tuning-seeds",
+        action="store_true",
+        help="evaluate the tuned policies on seeds that overlap --tune-seeds (refused otherwise)",
+    )
+    ap.add_argument(
+        "--bootstrap-reps",
+        type=count_arg(1),
+        default=scoring.REPS,
+        help=f"bootstrap resamples of the confidence intervals (default {scoring.REPS})",
+    )
     ap.add_argument(
         "--lx", type=count_arg(2, MAX_SIDE), default=16, help="columns (band length), >= 2"
     )
@@ -162,7 +192,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--out",
         default=None,
         help="JSON file to merge the run into (and cache the tuning in); its folder must exist; "
-        "checked before the work",
+        "checked before the work; a fresh-seed run replaces the previous fresh run of the same "
+        "configuration",
     )
     ap.add_argument(
         "--trace",
@@ -175,12 +206,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--figures",
         default=None,
         metavar="DIR",
-        help="instead of running, draw the figures of the --out file into DIR",
+        help="instead of running, draw the figures of the --out file into DIR (normalised "
+        "returns, actions, performance profiles)",
     )
     return ap
 
 
-PER_EPISODE = ("return", "cost", "dead_time", "normalised")
+PER_EPISODE = ("return", "cost", "dead_time", "normalised", "dp_count")
 CONDITIONS = ("rho_init", "stress_limit", "upper_bound")
 
 
@@ -240,31 +272,67 @@ def _load(path: Path) -> dict[str, Any]:
     return data
 
 
-def _fmt(m: dict[str, float | None], digits: int = 3) -> str:
+def _fmt(m: dict[str, float | None] | None, digits: int = 3) -> str:
     if m is None or m.get("mean") is None:
         return "-"
     se = m.get("se")
     return f"{m['mean']:.{digits}f} +- {se:.{digits}f}" if se is not None else f"{m['mean']:.3f}"
 
 
+def _ci(m: dict[str, Any] | None) -> str:
+    """``value [lo, hi]`` of a score, ``-`` if undefined."""
+    if not m or m.get("value") is None:
+        return "-"
+    lo, hi = m.get("ci") or (None, None)
+    if lo is None or hi is None or (lo == hi == m["value"]):
+        return f"{m['value']:.3f}"
+    return f"{m['value']:.3f} [{lo:.3f}, {hi:.3f}]"
+
+
+def _pd(m: dict[str, Any] | None) -> str:
+    """A paired difference ``mean +- se (z)``."""
+    if not m or m.get("mean") is None:
+        return "-"
+    if m.get("se") is None:
+        return f"{m['mean']:+.3f}"
+    z = "" if m.get("z") is None else f" ({m['z']:.1f})"
+    return f"{m['mean']:+.3f} +- {m['se']:.3f}{z}"
+
+
+def _seed_text(run: dict[str, Any]) -> str:
+    src = run.get("seed_source") or {}
+    seeds = run["seeds"]
+    if src.get("fresh"):
+        return f"seeds={src['source']} (fresh, {len(seeds)} episodes)"
+    return f"seeds={seeds[0]}:{seeds[-1] + 1} ({len(seeds)} episodes)"
+
+
 def format_table(run: dict[str, Any]) -> str:
     c = run["config"]
+    scores = (run.get("scores") or {}).get("policies", {})
     lines = [
         f"{c['env']} {c['lx']}x{c['ly']} options={c['options'] or 'default distribution'} "
-        f"seeds={run['seeds'][0]}:{run['seeds'][-1] + 1} ({len(run['seeds'])} episodes)",
-        f"{'policy':<14}{'return':>18}{'normalised':>18}{'norm. of means':>16}{'cost':>18}"
-        f"{'dead time':>18}{'s/episode':>11}",
+        f"{_seed_text(run)}",
+        f"{'policy':<17}{'return':>17}{'normalised mean [95% CI]':>27}{'IQM [95% CI]':>27}"
+        f"{'- greedy (z)':>23}{'- planner (z)':>23}{'cost':>16}{'dead time':>16}"
+        f"{'s/episode':>10}",
     ]
     for name, row in run["summary"]["policies"].items():
-        nm = row.get("normalised_of_means")
+        sc = scores.get(name, {})
+        pd = sc.get("paired", {})
         sec = run.get("seconds_per_episode", {}).get(name)
+        nm = sc.get("normalised_mean")
+        if nm is None and row.get("normalised_of_means") is not None:
+            nm = {"value": row["normalised_of_means"], "ci": None}
         lines.append(
-            f"{name:<14}{_fmt(row.get('return')):>18}{_fmt(row.get('normalised')):>18}"
-            f"{'-' if nm is None else f'{nm:.3f}':>16}{_fmt(row.get('cost')):>18}"
-            f"{_fmt(row.get('dead_time')):>18}{'-' if sec is None else f'{sec:.4f}':>11}"
+            f"{name:<17}{_fmt(row.get('return')):>17}{_ci(nm):>27}{_ci(sc.get('iqm')):>27}"
+            f"{_pd(pd.get('greedy') if name != 'greedy' else None):>23}"
+            f"{_pd(pd.get('planner') if name != 'planner' else None):>23}"
+            f"{_fmt(row.get('cost')):>16}{_fmt(row.get('dead_time')):>16}"
+            f"{'-' if sec is None else f'{sec:.4f}':>10}"
         )
-    ub = next(iter(run["summary"]["policies"].values()), {}).get("upper_bound")
-    lines.append(f"{'upper bound':<14}{_fmt(ub):>18}")
+    first: dict[str, Any] = next(iter(run["summary"]["policies"].values()), {})
+    lines.append(f"{'upper bound':<17}{_fmt(first.get('upper_bound')):>17}")
     for name, p in run.get("tuned_params", {}).items():
         lines.append(f"tuned {name}: {json.dumps(json_safe(p))}")
     return "\n".join(lines)
@@ -307,6 +375,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     bad = [p for p in names if p not in allowed]
     if bad:
         ap.error(f"policy(ies) {bad} do not apply to {args.env}; allowed: {', '.join(allowed)}")
+    if any(p in TUNED for p in names):  # only the tuned policies have seen the tuning seeds
+        try:
+            check_not_tuning(args.seeds, args.tune_seeds, allow=args.allow_tuning_seeds)
+        except ValueError as e:
+            ap.error(str(e))
     if args.env == ENV_V0 and args.options:
         ap.error("ShearBand-v0 takes no --options (its conditions are fixed)")
     kwargs = {"lx": args.lx, "ly": args.ly, **args.env_kwargs}
@@ -335,7 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_steps += len(GUARD_DELTAS) * ("guard" in need)
         n_steps += 9 * ("openloop" in need) + 81 * ("percondition" in need)
         with tqdm(total=n_steps, desc="tuning", disable=args.no_progress, leave=False) as bar:
-            new = R.tune(bench, args.tune_seeds, need, progress=bar)
+            new = _R.tune(bench, args.tune_seeds, need, progress=bar)
         cached.update(new)
         entry = data["tuned"].setdefault(tkey, {"config": tune_cfg, "params": {}})
         entry["params"].update(new)
@@ -344,7 +417,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     tune_s = time.perf_counter() - t0
     results: dict[str, dict[str, Any]] = {}
     timing: dict[str, float] = {}
-    budget = _initial_view(bench, [0]).budget
+    budget = _R._initial_view(bench, [0]).budget
     with tqdm(
         total=budget * len(names), desc="episodes", disable=args.no_progress, leave=False
     ) as bar:
@@ -356,12 +429,22 @@ def main(argv: Sequence[str] | None = None) -> int:
             )
             timing[name] = (time.perf_counter() - t1) / len(seeds)
     summary = summarise(results)
+    scores = None
+    if scoring.NOOP in results and scoring.PLANNER in results:
+        t2 = time.perf_counter()
+        scores = scoring.score(
+            {k: v["return"] for k, v in results.items()}, reps=args.bootstrap_reps
+        )
+        scores["seconds"] = time.perf_counter() - t2
     run = {
         "version": __version__,
         "command": _command(argv),
         "config": {"env": args.env, **kwargs, "options": args.options, "horizon": horizon},
         "seeds": seeds,
+        "seed_source": seeds_record(args.seeds),
         "tune_seeds": [args.tune_seeds.start, args.tune_seeds.stop],
+        "allow_tuning_seeds": bool(args.allow_tuning_seeds),
+        "scores": scores,
         "tuned_params": {k: cached[k] for k in names if k in cached},
         "summary": summary,
         "seconds_per_episode": timing,
@@ -376,7 +459,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     else:
         print(format_table(run))
     if out_path:
-        rkey = run_key({**run["config"], "seeds": [seeds[0], seeds[-1] + 1]})
+        # a fresh run replaces the previous fresh run of the same configuration
+        span: Any = "fresh" if is_fresh(args.seeds) else [seeds[0], seeds[-1] + 1]
+        rkey = run_key({**run["config"], "seeds": span})
         data["runs"][rkey] = run
         data["version"] = __version__
         try:  # atomically: a failed write keeps the previous file
@@ -457,6 +542,9 @@ def plot_results(data: dict[str, Any], out_dir: Path) -> list[Path]:
     fig.savefig(path, dpi=120)
     plt.close(fig)
     written.append(path)
+    prof = plot_profiles(plain, out_dir / "benchmark_profiles.png")
+    if prof is not None:
+        written.append(prof)
     main_runs = [r for r in plain if r["config"]["env"] == ENV_V1 and not r["config"]["options"]]
     main_runs = [r for r in main_runs if "greedy" in r["trace"] and "planner" in r["trace"]]
     if main_runs:
@@ -486,6 +574,31 @@ def plot_results(data: dict[str, Any], out_dir: Path) -> list[Path]:
         plt.close(fig)
         written.append(path)
     return written
+
+
+def plot_profiles(runs: list[dict[str, Any]], path: Path) -> Path | None:
+    """``benchmark_profiles.png``: the performance profiles (``shear_env.scoring.profiles``)
+    of the per-episode normalised returns of every fresh-seed ``ShearBand-v1`` run (of every v1
+    run if none is fresh), one panel per run; None if there is none."""
+    v1 = [r for r in runs if r["config"]["env"] == ENV_V1 and "normalised" in
+          next(iter(r["per_seed"]["policies"].values()), {})]  # fmt: skip
+    fresh = [r for r in v1 if (r.get("seed_source") or {}).get("fresh")]
+    chosen = fresh or v1
+    if not chosen:
+        return None
+    panels = {}
+    for run in chosen:
+        norm = {
+            k: np.asarray(v["normalised"], np.float64)
+            for k, v in run["per_seed"]["policies"].items()
+            if k not in (scoring.NOOP, scoring.PLANNER)
+        }
+        label = f"{_run_label(run)}, {len(run['seeds'])} episodes"
+        if run.get("note"):
+            label += " (supplementary)"
+        panels[label] = scoring.profiles(norm, reps=1000)
+    scoring.plot_profiles(panels, path)
+    return path
 
 
 if __name__ == "__main__":

@@ -342,12 +342,13 @@ def test_cli_json_is_strict_and_complete(tmp_path, capsys, monkeypatch, caplog):
     caplog.set_level("INFO", logger="shear_env.reference")
     out = tmp_path / "ref.json"
     pols = "noop,openloop,greedy,planner"
-    argv = ["--lx", "4", "--ly", "4", "--seeds", "0:3", "--tune-seeds", "0:2", "--policies",
+    argv = ["--allow-tuning-seeds", "--lx", "4", "--ly", "4", "--seeds", "0:3",
+            "--tune-seeds", "0:2", "--policies",
             pols, "--json", "--out", str(out), "--no-progress"]  # fmt: skip
     assert R.main(argv) == 0
     run = json.loads(capsys.readouterr().out, parse_constant=_no_nan)  # stdout: the JSON alone
     assert "upper bound" in caplog.text  # the table goes to the log
-    assert run["command"].startswith("python -m shear_env.reference --lx 4")
+    assert run["command"].startswith("python -m shear_env.reference --allow-tuning-seeds --lx 4")
     assert str(tmp_path) not in run["command"].replace(str(out), "")
     assert run["seeds"] == [0, 1, 2] and run["config"]["env"] == "ShearBand-v1"
     assert set(run["per_seed"]["policies"]) == {"noop", "openloop", "greedy", "planner"}
