@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import subprocess
 import sys
 from pathlib import Path
@@ -55,23 +56,29 @@ def tiny_args(tmp_path: Path, **kw) -> Args:
     return Args(**(base | kw))
 
 
-def test_smoke_training_subprocess_writes_the_run_directory(tmp_path):
-    cmd = [sys.executable, "-m", "agents.train", "--lattice", "8x8", "--total-timesteps", "256"]
-    cmd += ["--n-eval-episodes", "2", "--eval-freq", "128", "--run-root", str(tmp_path)]
-    cmd += ["--exp-name", "smoke", "--save-model", str(tmp_path / "m" / "ppo_tiny"), "--hp"]
-    cmd += TINY_HP
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, check=True)
-    run_dir = Path(out.stdout.strip().splitlines()[-1])
+def test_smoke_training_command_line_writes_the_run_directory(tmp_path, capsys, caplog):
+    # ``main(argv)`` in this process: the same parsing, checks, logging and output as
+    # ``python -m agents.train`` (the console script itself: tests/test_cli.py).
+    from agents.train import main
+
+    # one rollout of 4 x 32 steps (one update), evaluated at 64 and 128 steps
+    argv = ["--lattice", "8x8", "--total-timesteps", "128", "--n-eval-episodes", "2"]
+    argv += ["--eval-freq", "64", "--run-root", str(tmp_path), "--exp-name", "smoke"]
+    argv += ["--save-model", str(tmp_path / "m" / "ppo_tiny"), "--progress-bar", "false"]
+    caplog.set_level(logging.INFO, logger="agents.train")
+    main([*argv, "--hp", *TINY_HP])
+    run_dir = Path(capsys.readouterr().out.strip().splitlines()[-1])
     assert run_dir.parent == tmp_path and run_dir.name.startswith("ShearBand-v0__smoke__0__")
     for name in ("config.yaml", "command.txt", "model.zip", "best_model.zip", "evaluations.npz"):
         assert (run_dir / name).is_file(), name
     assert any((run_dir / "tb").rglob("events.out.tfevents.*"))
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     assert cfg["env_kwargs"] == {"ly": 8, "lx": 8}
-    assert cfg["hyperparams"]["n_steps"] == 32 and cfg["trained_timesteps"] >= 256
+    assert cfg["hyperparams"]["n_steps"] == 32 and cfg["trained_timesteps"] >= 128
     assert "agents.train" in (run_dir / "command.txt").read_text()
-    assert f"agents.train: run directory {run_dir}\n" in out.stderr  # the CLI logs to stderr
-    assert "(model: best on the validation seeds, at " in out.stderr
+    logged = [r.getMessage() for r in caplog.records if r.name == "agents.train"]
+    assert f"run directory {run_dir}" in logged  # to stderr under configure_logging
+    assert any("(model: best on the validation seeds, at " in m for m in logged)
     text = (tmp_path / "m" / "ppo_tiny.json").read_text()
     side = loads_strict(text)
     assert len(side["train"]["learning_curve"]["timesteps"]) == 2
@@ -90,6 +97,7 @@ def test_smoke_training_subprocess_writes_the_run_directory(tmp_path):
     assert side["train"]["model"].startswith("best on the validation seeds, at ")
 
 
+@pytest.mark.slow  # two fresh interpreters (torch, SB3) and three trainings: ~15 s
 def test_two_trainings_with_the_same_seed_give_identical_parameters(tmp_path):
     # Fresh processes, as a user reruns a command: in one process, some earlier torch CPU
     # kernels (a convolution, a QR) change the float rounding of the first training after them.
@@ -264,11 +272,12 @@ def test_committed_model_reproduces_all_the_committed_ppo_returns(model):
 
 
 @pytest.mark.skipif(not MODELS, reason="no committed models")
-def test_evaluate_json_parses_with_all_policies():
-    cmd = [sys.executable, "-m", "agents.evaluate", str(MODELS[0]), "--seeds", "100000:100003"]
-    cmd += ["--train-seeds", "0:2", "--grid-step", "0.5", "--json"]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600, check=True)
-    res = json.loads(out.stdout)
+def test_evaluate_json_parses_with_all_policies(capsys):
+    from agents.evaluate import main
+
+    argv = [str(MODELS[0]), "--seeds", "100000:100003", "--train-seeds", "0:2"]
+    main([*argv, "--grid-step", "0.5", "--json"])
+    res = json.loads(capsys.readouterr().out)
     assert list(res["policies"]) == list(POLICY_ORDER)
     for p in res["policies"].values():
         assert len(p["returns"]) == 3 and np.isfinite(p["mean_return"]) and p["sem"] >= 0

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import json
 
 import numpy as np
@@ -10,7 +11,10 @@ from shearband import bench
 from shearband.cli import main
 
 
-def test_bench_smoke_preset_writes_table_json_and_pareto(tmp_path, capsys):
+def test_bench_smoke_preset_writes_table_json_and_pareto(tmp_path, capsys, monkeypatch):
+    # The timings of a real bench spend 0.5 s of CPU per mode and size; the report's shape
+    # needs only some positive timing of each.
+    monkeypatch.setattr(bench, "speed", functools.partial(bench.speed, budget_s=0.004))
     assert main(["bench", "--preset", "smoke", "--out", str(tmp_path), "--quiet"]) == 0
     report = json.loads((tmp_path / "bench.json").read_text())
     assert [r["mode"] for r in report["modes"]] == [m.name for m in bench.MODES]

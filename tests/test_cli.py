@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -97,8 +98,32 @@ def test_rollout_refuses_to_overwrite_and_reports_bad_input(tmp_path):
         main(["plot", str(tmp_path / "z")])
 
 
-def test_console_script_is_installed():
-    exe = subprocess.run(
-        [sys.executable, "-m", "shearband", "--version"], capture_output=True, text=True, check=True
-    )
-    assert core.__version__ in exe.stdout
+def test_console_script_is_installed_and_runs_a_rollout(tmp_path, capsys):
+    # the `shearband` entry point that pip installed next to this interpreter, not the module
+    exe = Path(sys.executable).with_name("shearband")
+    assert exe.is_file(), f"no console script at {exe}: pip install -e ."
+
+    def run(*args):
+        return subprocess.run([str(exe), *args], capture_output=True, text=True, timeout=300)
+
+    p = run("--help")
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.startswith("usage: shearband ") and "rollout" in p.stdout
+    assert "[--version]" in p.stdout
+    with pytest.raises(SystemExit) as e:  # the same parser, in this process
+        main(["--version"])
+    assert e.value.code == 0 and core.__version__ in capsys.readouterr().out
+    out = tmp_path / "run"
+    obs = ("avrho", "hamming")
+    p = run("rollout", "--lx", "6", "--steps", "20", "--samples", "2", "--seed", "3",
+            "--observables", *obs, "--out", str(out), "--quiet", "--no-plots")  # fmt: skip
+    assert p.returncode == 0, p.stderr
+    r = core.load_result(out)
+    assert r.config == core.ModelConfig(lx=6, ly=6) and (r.steps, r.samples) == (20, 2)
+    again = core.run_ensemble(r.config, 20, 2, seed=3, observables=obs, times=r.times)
+    assert set(r.data) == set(again.data)
+    for k in r.data:
+        np.testing.assert_array_equal(r.raw(k), again.raw(k), err_msg=k)
+    p = run("rollout", "--lx", "0", "--out", str(tmp_path / "bad"))  # a bad input: status 2
+    assert p.returncode == 2 and p.stderr.startswith("shearband rollout") and "lx" in p.stderr
+    assert "Traceback" not in p.stderr

@@ -7,6 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+from hypothesis_profiles import examples
 from naive import (
     all_bands,
     band_cost,
@@ -94,7 +95,7 @@ def _fields(draw):
     return rho, lattice, boundary
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(_fields())
 def test_property_band_valid_cost_matches_and_none_cheaper(case):
     rho, lattice, boundary = case

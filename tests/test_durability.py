@@ -15,7 +15,11 @@ import core
 from core.ensemble.runner import BatchRun, _merge, _Runner
 
 LX, SAMPLES, SEED = 48, 6, 3
-RUN_SECONDS = 6.0  # how long the interrupted rollout lasts at the measured speed
+# How long the interrupted rollout lasts at the measured speed, and its least step count, by
+# the number of checkpoints (0.2 s apart) to wait for before the kill: 1 s is 5 checkpoint
+# intervals, time enough for the first one; four need the longer run (the slow tier).
+RUN_SECONDS = {1: 1.0, 4: 6.0}
+MIN_STEPS = {1: 20000, 4: 250000}
 
 
 def _cli(*args):
@@ -28,7 +32,8 @@ def _snapshot_times(steps):
 
 @pytest.fixture(scope="module")
 def sized_reference():
-    """Size the interrupted run from this machine's measured speed, then compute its reference.
+    """``size(checkpoints)``: the interrupted run's step count, sized from this machine's
+    measured speed, and its reference (each computed once).
 
     A fixed step count would make the kill race the run: on a quiet machine the whole rollout
     could finish before it is killed. Measuring first keeps the run ~RUN_SECONDS long anywhere.
@@ -38,15 +43,23 @@ def sized_reference():
     cfg = core.ModelConfig(lx=LX, ly=LX)
     kw = dict(observables=ROLLOUT_OBSERVABLES)
     core.run_ensemble(cfg, 1000, SAMPLES, SEED, **kw)  # compile outside the measurement
-    probe, best = 20000, float("inf")
+    probe, best = 5000, float("inf")
     for _ in range(3):  # the fastest probe: a probe slowed by a busy moment would under-size
         t0 = time.perf_counter()
         core.run_ensemble(cfg, probe, SAMPLES, SEED, **kw)
         best = min(best, time.perf_counter() - t0)
-    rate = probe / best
-    steps = int(max(250000, rate * RUN_SECONDS) // 1000 * 1000)
-    ref = core.run_ensemble(cfg, steps, SAMPLES, SEED, snapshot_times=_snapshot_times(steps), **kw)
-    return steps, ref
+    rate, made = probe / best, {}
+
+    def size(checkpoints):
+        if checkpoints not in made:
+            steps = max(MIN_STEPS[checkpoints], rate * RUN_SECONDS[checkpoints])
+            steps = int(steps // 1000 * 1000)
+            times = _snapshot_times(steps)
+            ref = core.run_ensemble(cfg, steps, SAMPLES, SEED, snapshot_times=times, **kw)
+            made[checkpoints] = steps, ref
+        return made[checkpoints]
+
+    return size
 
 
 def _wait_for_checkpoints(proc, path, count, timeout=60.0):
@@ -65,11 +78,11 @@ def _wait_for_checkpoints(proc, path, count, timeout=60.0):
         time.sleep(0.005)
 
 
-@pytest.mark.parametrize("checkpoints", [1, 4])
+@pytest.mark.parametrize("checkpoints", [1, pytest.param(4, marks=pytest.mark.slow)])
 def test_rollout_resumes_identically_after_sigkill_of_its_process_group(
     tmp_path, checkpoints, sized_reference
 ):
-    steps, ref = sized_reference
+    steps, ref = sized_reference(checkpoints)
     out = tmp_path / "run"
     args = ["--lx", str(LX), "--steps", str(steps), "--samples", str(SAMPLES), "--seed",
             str(SEED), "--quiet", "--no-plots"]  # fmt: skip

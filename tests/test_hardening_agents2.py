@@ -13,8 +13,6 @@ from __future__ import annotations
 import json
 import os
 import random
-import subprocess
-import sys
 import time
 import warnings
 from pathlib import Path
@@ -105,15 +103,18 @@ def test_forged_counts_and_values_in_a_model_file_are_refused_at_load(
     assert str(model.with_suffix(".json")) in str(e.value) or str(model) in str(e.value)
 
 
-def test_evaluate_of_a_forged_time_limit_ends_with_a_message_not_a_hang(tmp_path):
+def test_evaluate_of_a_forged_time_limit_ends_with_a_message_not_a_hang(tmp_path, capsys):
+    from inproc import bounded
+
+    from agents.evaluate import main
+
     model = forged(tmp_path, V0_MODEL, setter("env.max_episode_steps", 10**15))
-    cmd = [sys.executable, "-m", "agents.evaluate", str(model), "--seeds", "100000:100001"]
-    cmd += ["--train-seeds", "0:1", "--grid-step", "1"]
-    t0 = time.perf_counter()
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=90)
-    assert time.perf_counter() - t0 < 90
-    assert out.returncode == 2, out.stderr
-    assert "max_episode_steps" in out.stderr and "Traceback" not in out.stderr
+    argv = [str(model), "--seeds", "100000:100001", "--train-seeds", "0:1", "--grid-step", "1"]
+    rc, _ = bounded(main, argv, timeout=90)  # a hang is a failed test
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    assert err.startswith("agents.evaluate: error: ") and "max_episode_steps" in err
+    assert "Traceback" not in err
     # and through the API, with the limit given as an argument
     from agents.evaluate import evaluate
 
@@ -204,12 +205,18 @@ def test_a_vector_reset_is_one_kernel_call_not_one_python_reset_per_lattice(monk
     monkeypatch.setattr(core.batch.BatchState, "reset", per_lattice)
     monkeypatch.setattr(core.batch.BatchState, "set_field", per_lattice)
     env.reset(seed=0)
+    ended = 0
     for _ in range(300):  # through automatic resets at 256 steps
-        env.step(np.zeros((64, 2), np.float32))
+        _, _, term, trunc, _ = env.step(np.zeros((64, 2), np.float32))
+        ended += int(np.sum(term | trunc))
+    assert ended >= 64  # every lattice ended an episode: the resets were exercised
     v1 = ShearBandV1VectorEnv(16, lx=8, ly=8, parallel=False)
     v1.reset(seed=0)
+    ended = 0
     for _ in range(20):  # budget 6: three automatic resets
-        v1.step(np.zeros((16, 2), np.float32))
+        _, _, term, trunc, _ = v1.step(np.zeros((16, 2), np.float32))
+        ended += int(np.sum(term | trunc))
+    assert ended >= 3 * 16
 
 
 def test_the_batched_observation_space_holds_no_per_lattice_bounds():
@@ -227,7 +234,7 @@ def test_the_batched_observation_space_holds_no_per_lattice_bounds():
 
 
 def test_a_large_vector_env_says_what_it_will_hold_and_how_long_a_reset_takes(monkeypatch):
-    import shear_env.shear_band as SB
+    import shear_env._base as SB
 
     monkeypatch.setattr(SB, "LARGE_ENV_BYTES", 1 << 20)  # so that a small one is "large"
     with pytest.warns(SB.LargeEnvWarning) as w:

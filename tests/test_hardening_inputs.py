@@ -12,13 +12,14 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
+from hypothesis_profiles import examples
 
 import core
 import core.config as C
 import shear_env  # noqa: F401  (registers the envs)
-import shear_env.shear_band as SB
+import shear_env.v0 as SB
 from core import ModelConfig, ShearModel, minimal_band
 from core.batch import BatchState
 from core.ensemble import output_lock
@@ -129,12 +130,15 @@ _json = st.recursive(
 _FIELDS = [f for f in ModelConfig.__dataclass_fields__]
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.dictionaries(st.sampled_from([*_FIELDS, "junk"]), _json, max_size=5))
+@example({})  # the defaults: the valid branch is always reached
+@example({"lx": 8, "ly": 6, "rho_init": 0.25})
 def test_config_from_any_json_is_a_valid_config_or_a_value_error(d):
     try:
         cfg = ModelConfig.from_dict(d)
     except ValueError:
+        assert d not in ({}, {"lx": 8, "ly": 6, "rho_init": 0.25}), "a valid config refused"
         return
     assert ModelConfig.from_dict(json.loads(json.dumps(cfg.to_dict()))) == cfg
     assert 1 <= cfg.lx <= C.MAX_SIDE and 1 <= cfg.ly <= C.MAX_SIDE
@@ -386,7 +390,7 @@ def test_vector_env_rejects_non_real_actions(actions):
         env.step(actions)
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     st.one_of(
         st.none(),
@@ -396,12 +400,16 @@ def test_vector_env_rejects_non_real_actions(actions):
         st.lists(st.one_of(st.floats(), st.integers(-5, 5), st.text(max_size=2)), max_size=3),
     )
 )
+@example([0.5, -0.25])  # a valid pair: the valid branch is always reached
 def test_check_actions_gives_a_float_pair_or_a_value_error(action):
     try:
         x = check_actions(action, None)
     except ValueError:
+        assert action != [0.5, -0.25], "a valid action refused"
         return
     assert x.dtype == np.float64 and x.shape == (1, 2)
+    if action == [0.5, -0.25]:
+        np.testing.assert_array_equal(x, [[0.5, -0.25]])
 
 
 @pytest.mark.parametrize("seed", [1.5, "ab", True, -1, {1: 2}, np.float64(1.0), 1 + 0j, b"1"])
@@ -482,7 +490,7 @@ PARSE_ERRORS = [
     (["reproduce", "--threads", "0"], "argument --threads: must be a whole number in [1,"),
     (["reproduce", "--threads", "-1"], "argument --threads: must be a whole number in [1,"),
     (["reproduce", "--threads", "1.5"], "argument --threads: must be a whole number >= 1"),
-    (["reproduce", "--seed", "-1"], "argument --seed: must be a whole number in [0, 4294967295]"),
+    (["reproduce", "--seed", "-1"], "argument --seed: must be a whole number in [0, 2147483647]"),
     (["reproduce", "--seed", "4294967296"], "argument --seed: must be a whole number in [0,"),
     (["bench", "--seed", "-1"], "argument --seed: must be a whole number in [0, 92233720368547"),
     (["bench", "--seed", "x"], "argument --seed: must be a whole number >= 0"),
@@ -505,7 +513,7 @@ def test_counts_are_refused_at_parse_time(argv, words, tmp_path, capsys):
         (dict(threads=10**6), "threads must be <="),
         (dict(threads=1.5), "threads must be a whole number"),
         (dict(seed=-1), "seed must be >= 0"),
-        (dict(seed=2**32), "seed must be <= 4294967295"),
+        (dict(seed=2**31), "seed must be <= 2147483647"),
         (dict(seed="0"), "seed must be a whole number"),
         (dict(preset="huge"), "preset must be one of"),
         (dict(names=["fig99"]), "unknown figure"),

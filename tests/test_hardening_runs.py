@@ -10,9 +10,12 @@ mode is a crash of the interpreter (segfault) or a hang run in a subprocess with
 
 from __future__ import annotations
 
+import ast
 import errno
+import functools
 import json
 import os
+import re
 import signal
 import stat
 import subprocess
@@ -23,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis_profiles import examples
 
 import core
 import core.ensemble as E
@@ -288,7 +292,9 @@ def test_atomic_writes_never_change_the_umask(tmp_path, monkeypatch):
         raise AssertionError(f"os.umask({mask:#o}) called: other threads' files would change")
 
     monkeypatch.setattr(os, "umask", no_umask)
-    E.atomic_savez(tmp_path / "x.npz", {"a": np.arange(3)}, {"format": "t"})
+    p = E.atomic_savez(tmp_path / "x.npz", {"a": np.arange(3)}, {"format": "t"})
+    with np.load(p) as z:  # the write itself happened, without the umask
+        np.testing.assert_array_equal(z["a"], np.arange(3))
 
 
 @pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
@@ -320,7 +326,7 @@ def test_files_of_other_threads_are_never_world_writable_during_atomic_writes(tm
     th = threading.Thread(target=other_thread)
     th.start()
     try:
-        for i in range(300):
+        for i in range(examples(300)):  # 300 writes under HYPOTHESIS_PROFILE=ci, 60 in dev
             E.atomic_savez(tmp_path / f"x{i % 3}.npz", {"a": np.arange(3)}, {"format": "t"})
     finally:
         stop.set()
@@ -555,7 +561,8 @@ def test_an_unedited_mid_run_checkpoint_resumes_to_the_same_result(tmp_path):
 
 
 # Edits that crashed the interpreter (the kernels index with them) or ran silently: resumed
-# through the CLI in a subprocess, so that a segfault is a failed test, not a dead test run.
+# through the CLI in a child process (``child_outcomes``), so that a segfault is a failed
+# test, not a dead test run.
 KERNEL_EDITS = {
     "band-rows-out-of-range": (_set("state__bands", (0, 3), LY + 5), None, "state__bands"),
     "prev-rows-out-of-range": (_set("state__prevs", (1, 0), -4), None, "state__prevs"),
@@ -567,14 +574,9 @@ KERNEL_EDITS = {
 
 
 @pytest.mark.parametrize("case", sorted(KERNEL_EDITS))
-def test_edits_that_the_kernels_would_index_with_never_reach_them(tmp_path, case):
-    arrays, meta, words = KERNEL_EDITS[case]
-    d = tmp_path / "run"
-    d.mkdir()
-    _mid_checkpoint(d / "checkpoint.npz")
-    _edit(d / "checkpoint.npz", arrays, meta)
-    rc, err = _cli_proc(["rollout", "--resume", str(d), "--quiet"])
-    _assert_clean_error(rc, err, "rollout --resume", "checkpoint.npz", words)
+def test_edits_that_the_kernels_would_index_with_never_reach_them(child_outcomes, case):
+    rc, err = child_outcomes[f"edit:{case}"]
+    _assert_clean_error(rc, err, "rollout --resume", "checkpoint.npz", KERNEL_EDITS[case][2])
 
 
 def _small_sweep():
@@ -674,19 +676,17 @@ def test_a_pickled_member_is_refused_without_relaying_numpys_allow_pickle_hint(t
 
 
 # --- 4. Nothing hangs, nothing explodes ----------------------------------------------------
-@pytest.mark.parametrize(
-    "args,words",
-    [
-        (["sweep", "S", "--cluster", "local", "--workers", "0"], "--workers"),
-        (["sweep", "S", "--cluster", "local", "--workers", "-1"], "--workers"),
-        (["rollout", "--steps", str(10**19), "--out", "O"], "--steps"),
-    ],
-    ids=["workers-0", "workers-minus-1", "steps-1e19"],
-)
-def test_counts_that_hung_are_refused_at_parse_time(tmp_path, args, words):
-    f = _sweep_file(tmp_path)
-    args = [str(f) if a == "S" else str(tmp_path / "o") if a == "O" else a for a in args]
-    rc, err = _cli_proc(args)
+HUNG_COUNTS = {
+    "workers-0": (["sweep", "S", "--cluster", "local", "--workers", "0"], "--workers"),
+    "workers-minus-1": (["sweep", "S", "--cluster", "local", "--workers", "-1"], "--workers"),
+    "steps-1e19": (["rollout", "--steps", str(10**19), "--out", "O"], "--steps"),
+}
+
+
+@pytest.mark.parametrize("case", list(HUNG_COUNTS))
+def test_counts_that_hung_are_refused_at_parse_time(child_outcomes, case):
+    args, words = HUNG_COUNTS[case]
+    rc, err = child_outcomes[f"count:{case}"]
     _assert_clean_error(rc, err, args[0], words)
 
 
@@ -724,22 +724,62 @@ def test_the_default_batch_shrinks_to_fit_before_a_run_is_refused(monkeypatch):
     assert 1 <= bs < 7 and plan.config.state_bytes(bs) <= 300 << 20
 
 
-@pytest.mark.parametrize(
-    "lx,ly,words",
-    [(10**6, 10**6, "lx=1000000"), (10**9, 2, "lx=1000000000"), (16384, 16384, "")],
-    ids=["1e6-square", "lx-1e9", "16384-square"],
-)
-def test_huge_lattices_get_a_message_not_an_oom_kill(tmp_path, lx, ly, words):
-    if words == "":  # 16384 x 16384 fits some machines; elsewhere it must be refused
-        need = 16384 * 16384 * 9 * 2 + 8 * 16384 * 16384 * 4 * 3
-        avail = ER.available_memory()
-        if avail is None or avail > need:
-            pytest.skip("this machine has the memory for a 16384 x 16384 rollout")
-        words = "lx=16384"
-    args = ["rollout", "--lx", str(lx), "--ly", str(ly), "--out", str(tmp_path / "o"), "--quiet"]
-    rc, err = _cli_proc(args, timeout=120, mem=4 * GIB)
-    _assert_clean_error(rc, err, "rollout", "memory", words)
-    assert not (tmp_path / "o" / "config.json").exists()
+HUGE_LATTICES = {
+    "1e6-square": (10**6, 10**6, "lx=1000000"),
+    "lx-1e9": (10**9, 2, "lx=1000000000"),
+    "16384-square": (16384, 16384, "lx=16384"),
+}
+
+
+def _fits_16384_square() -> bool:
+    """16384 x 16384 fits some machines; elsewhere it must be refused."""
+    need = 16384 * 16384 * 9 * 2 + 8 * 16384 * 16384 * 4 * 3
+    avail = ER.available_memory()
+    return avail is None or avail > need
+
+
+@pytest.mark.parametrize("case", list(HUGE_LATTICES))
+def test_huge_lattices_get_a_message_not_an_oom_kill(child_outcomes, case):
+    if case == "16384-square" and _fits_16384_square():
+        pytest.skip("this machine has the memory for a 16384 x 16384 rollout")
+    rc, err = child_outcomes[f"huge:{case}"]
+    _assert_clean_error(rc, err, "rollout", "memory", HUGE_LATTICES[case][2])
+    assert not (child_outcomes.root / f"huge-{case}" / "config.json").exists()
+
+
+class _Outcomes(dict):
+    root: Path
+
+
+@pytest.fixture(scope="module")
+def child_outcomes(tmp_path_factory):
+    """``{case: (exit status, stderr)}`` of the cases of the three tests above, whose failure
+    modes (a segmentation fault in a kernel, a hang, an OOM kill) need a process of their own:
+    all of them in ONE child interpreter, its address space capped at 4 GiB
+    (``inproc.cli_batch``), so that they share its start-up and imports."""
+    from inproc import cli_batch
+
+    root = tmp_path_factory.mktemp("child")
+    cases = {}
+    for case, (arrays, meta, _) in KERNEL_EDITS.items():
+        d = root / f"edit-{case}"
+        d.mkdir()
+        _mid_checkpoint(d / "checkpoint.npz")
+        _edit(d / "checkpoint.npz", arrays, meta)
+        cases[f"edit:{case}"] = ["rollout", "--resume", str(d), "--quiet"]
+    f = _sweep_file(root)
+    for case, (args, _) in HUNG_COUNTS.items():
+        out = str(root / f"count-{case}")
+        cases[f"count:{case}"] = [str(f) if a == "S" else out if a == "O" else a for a in args]
+    for case, (lx, ly, _) in HUGE_LATTICES.items():
+        if case == "16384-square" and _fits_16384_square():
+            continue  # it would run
+        out = str(root / f"huge-{case}")
+        cases[f"huge:{case}"] = ["rollout", "--lx", str(lx), "--ly", str(ly), "--out", out,
+                                 "--quiet"]  # fmt: skip
+    outcomes = _Outcomes(cli_batch(cases, timeout=300, mem=4 * GIB))
+    outcomes.root = root
+    return outcomes
 
 
 @pytest.mark.parametrize(
@@ -919,15 +959,85 @@ def test_natural_sweep_spellings_give_the_points_they_say(grid, names):
         assert sweep.points[0].config.refresh == (0.1, 0.9)
 
 
-# --- 6. The trust model of distributed runs (docs) -----------------------------------------
-def test_the_docs_show_the_trust_boundary_and_the_secure_set_up():
+# --- 6. The trust model of distributed runs (docs/cluster.md) -------------------------------
+def test_a_security_object_reaches_the_dask_client():
+    """docs/cluster.md: ``open_client(scheduler=..., security=sec)`` connects with ``sec``. A
+    ``Security`` that requires encryption must refuse the plain ``tcp://`` scheduler that the
+    same call without it reaches."""
+    pytest.importorskip("dask.distributed")
+    from dask.distributed import LocalCluster, Security
+
+    with LocalCluster(n_workers=0, processes=False, protocol="tcp", host="127.0.0.1",
+                      dashboard_address=None) as lc:  # fmt: skip
+        with E.open_client(scheduler=lc.scheduler_address, timeout=10) as client:
+            assert client.scheduler_info()["address"] == lc.scheduler_address
+        sec = Security(require_encryption=True)
+        with pytest.raises((RuntimeError, ValueError), match="encryption required"):
+            with E.open_client(scheduler=lc.scheduler_address, timeout=10, security=sec):
+                pass
+
+
+def _doc_test_references(docs: dict[str, str]) -> list[tuple[str, str, str]]:
+    """``(doc, test file or "", test name or "")`` of each test that the texts ``docs`` (name:
+    text) name: ``tests/test_x.py::test_y``, ``tests/test_x.py`` or a bare ``test_y``."""
+    out = []
+    for doc, text in docs.items():
+        for m in re.finditer(r"\btests/(test_[a-z0-9_]+\.py)(?:::(test_[a-z0-9_]+))?", text):
+            out.append((doc, m.group(1), m.group(2) or ""))
+        for m in re.finditer(r"(?<![/:\w])(test_[a-z0-9_]+)\b(?!\.py)", text):
+            out.append((doc, "", m.group(1)))
+    return out
+
+
+@functools.cache
+def _test_functions(tests: Path) -> dict[str, set[str]]:
+    """``{test function name: the files of ``tests`` that define it}``."""
+    defined: dict[str, set[str]] = {}
+    for f in tests.glob("test_*.py"):
+        for node in ast.walk(ast.parse(f.read_text())):
+            if isinstance(node, ast.FunctionDef) and node.name.startswith("test_"):
+                defined.setdefault(node.name, set()).add(f.name)
+    return defined
+
+
+def _missing_tests(refs, tests: Path) -> list[str]:
+    """The references of ``refs`` to a file or a test function that ``tests`` does not have."""
+    defined = _test_functions(tests)
+    missing = []
+    for doc, file, name in refs:
+        if file and not (tests / file).is_file():
+            missing.append(f"{doc}: tests/{file}")
+        elif name and not (file in defined.get(name, ()) if file else name in defined):
+            missing.append(f"{doc}: {file + '::' if file else ''}{name}")
+    return missing
+
+
+def test_every_test_the_docs_name_exists():
+    """The tables of docs/reliability.md (and the other docs) say where each guarantee is
+    tested: every file and test they name must exist, so that a renamed or removed test
+    cannot leave a guarantee that nothing checks."""
     root = Path(__file__).resolve().parents[1]
-    cluster = (root / "docs" / "cluster.md").read_text()
-    for w in ("Security", "tls://", "ssh -L", "127.0.0.1", "pickle"):
-        assert w in cluster, w
-    rel = (root / "docs" / "reliability.md").read_text()
-    for w in ("## Model files", "Atomic", "lock", "two copies", "| input"):
-        assert w in rel, w
+    docs = sorted([*(root / "docs").glob("*.md"), root / "README.md"])
+    refs = _doc_test_references({d.name: d.read_text() for d in docs})
+    assert len(refs) > 100  # the tables are there to be checked
+    assert _missing_tests(refs, root / "tests") == []
+
+
+def test_the_docs_reference_check_finds_a_missing_test():
+    text = (
+        "| locks | `tests/test_cli.py::test_nothing_such`, `test_nor_this[a]`, tests/test_none.py,"
+        " `tests/test_cli.py::test_rollout_writes_result_config_and_figures`, `test_bench.py` |"
+    )
+    refs = _doc_test_references({"x.md": text})
+    assert sorted(refs) == [
+        ("x.md", "", "test_nor_this"),
+        ("x.md", "test_cli.py", "test_nothing_such"),
+        ("x.md", "test_cli.py", "test_rollout_writes_result_config_and_figures"),
+        ("x.md", "test_none.py", ""),
+    ]
+    got = _missing_tests(refs, Path(__file__).resolve().parent)
+    assert got == ["x.md: test_cli.py::test_nothing_such", "x.md: tests/test_none.py",
+                   "x.md: test_nor_this"]  # fmt: skip
 
 
 # --- Property tests of the loaders ---------------------------------------------------------
@@ -935,7 +1045,9 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 PROP = settings(
-    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(40),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 
 

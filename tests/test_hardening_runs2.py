@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import io
 import json
 import os
 import shutil
@@ -24,12 +25,12 @@ import time
 from pathlib import Path
 
 import pytest
+from inproc import bounded
 from test_hardening_runs import (
     SMALL,
     Crash,
     _argv,
     _assert_clean_error,
-    _cli_proc,
     _crash_after,
     _reference,
     _run,
@@ -117,10 +118,14 @@ def peer(request):
     p.close()
 
 
-def _timed_cli(args, timeout=60, mem=4 << 30):
-    t0 = time.monotonic()
-    rc, err = _cli_proc(args, timeout=timeout, mem=mem)
-    return rc, err, time.monotonic() - t0
+def _timed_cli(args, timeout=60):
+    """``shearband ARGS`` in this process, in a thread that the test waits for at most
+    ``timeout`` seconds (``inproc.bounded``: a hang is a failed test, not a dead test run):
+    (exit status or "timeout", stderr, wall seconds)."""
+    buf = io.StringIO()
+    with contextlib.redirect_stderr(buf):
+        rc, wall = bounded(main, args, timeout)
+    return rc, buf.getvalue(), wall
 
 
 def _tree(d: Path) -> dict[str, bytes | None]:
@@ -153,16 +158,16 @@ def _tmpfs(where: Path, size: str, options: str = ""):
 # --- 1 and 8. Dask schedulers that do not answer, and peers that are not Dask ---------------
 def test_a_silent_scheduler_is_an_error_within_the_users_timeout(tmp_path):
     """A listener that accepts and never answers: the sweep ran > 90 s; now it ends within
-    --timeout (3 s) plus the start-up of the interpreter."""
+    --timeout (1 s) and a grace of a few seconds."""
     p = Peer("silent")
     try:
         args = ["sweep", str(_sweep_file(tmp_path)), "--scheduler", f"tcp://127.0.0.1:{p.port}",
-                "--timeout", "3", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
+                "--timeout", "1", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
         rc, err, wall = _timed_cli(args, timeout=60)
     finally:
         p.close()
-    _assert_clean_error(rc, err, "sweep", "no Dask scheduler answered", "within 3 s")
-    assert 3 <= wall < 3 + 6, wall
+    _assert_clean_error(rc, err, "sweep", "no Dask scheduler answered", "within 1 s")
+    assert 1 <= wall < 1 + 6, wall
 
 
 @pytest.mark.parametrize(
@@ -181,21 +186,21 @@ def test_a_peer_that_is_not_dask_is_called_so_and_nothing_is_allocated_from_its_
     """An HTTP server made the driver allocate 3.07 EiB (a traceback); the bytes a peer sends
     are judged before anything is sized from them."""
     args = ["sweep", str(_sweep_file(tmp_path)), "--scheduler", f"tcp://127.0.0.1:{peer.port}",
-            "--timeout", "3", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
-    rc, err, wall = _timed_cli(args, timeout=60, mem=2 << 30)
-    _assert_clean_error(rc, err, "sweep", "not a Dask scheduler", words)
+            "--timeout", "1", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
+    rc, err, wall = _timed_cli(args, timeout=60)  # in this process: an allocation of 3 EiB
+    _assert_clean_error(rc, err, "sweep", "not a Dask scheduler", words)  # is a MemoryError
     assert "EiB" not in err and "MemoryError" not in err
-    assert wall < 3 + 6, wall
+    assert wall < 1 + 6, wall
     assert not (tmp_path / "o" / "lx=6.npz").exists()
 
 
 @pytest.mark.parametrize("peer", ["dask-then-silent"], indirect=True)
 def test_a_scheduler_that_greets_and_then_stalls_is_an_error_within_the_timeout(tmp_path, peer):
     args = ["sweep", str(_sweep_file(tmp_path)), "--scheduler", f"tcp://127.0.0.1:{peer.port}",
-            "--timeout", "3", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
+            "--timeout", "1", "--out", str(tmp_path / "o"), "--quiet"]  # fmt: skip
     rc, err, wall = _timed_cli(args, timeout=60)
     _assert_clean_error(rc, err, "sweep", "no Dask scheduler answered")
-    assert wall < 3 + 8, wall
+    assert wall < 1 + 8, wall
 
 
 def test_a_real_scheduler_passes_the_probe():
@@ -284,10 +289,11 @@ def test_a_fifo_chunk_is_moved_aside_and_recomputed_without_blocking(tmp_path):
     chunk = sorted((out / "chunks").glob("*/*.npz"))[0]
     chunk.unlink()
     _fifo(chunk)
-    args = [sys.executable, "-m", "shearband", "sweep", str(sweep_file), "--out", str(out)]
-    p = subprocess.run([*args, "--quiet"], capture_output=True, text=True, timeout=120)
-    assert p.returncode == 0, p.stderr
-    assert "not a regular file" in p.stderr and "named pipe" in p.stderr
+    with pytest.warns(E.ChunkWarning) as seen:  # a blocked read is a timeout, not a hang
+        rc, err, _ = _timed_cli(["sweep", str(sweep_file), "--out", str(out), "--quiet"], 120)
+    assert rc == 0, err
+    words = [str(w.message) for w in seen]
+    assert any("not a regular file" in w and "named pipe" in w for w in words), words
     assert chunk.is_file() and chunk.with_suffix(".corrupt").exists()
     _same(core.load_result(out / "lx=6.npz"), ref)
 

@@ -9,8 +9,6 @@ import subprocess
 import sys
 import textwrap
 
-import pytest
-
 CALLEE = "from numba import njit\n\n@njit(cache=True)\ndef f():\n    return {value}\n"
 CALLER = textwrap.dedent(
     """
@@ -28,15 +26,45 @@ CALLER = textwrap.dedent(
 )
 
 
-def _run(tmp_path, value: int, drop: bool) -> int:
-    (tmp_path / "callee.py").write_text(CALLEE.format(value=value))
-    (tmp_path / "caller.py").write_text(CALLER.format(drop=drop))
+# One child interpreter runs every case: for each, the caller is imported with the callee's
+# first body, then its modules are forgotten, the callee's file is rewritten and the caller is
+# imported again, as a new process would import it, from the same on-disk cache. Each case
+# has a folder of its own (its own cache entries). Bytecode is not written: the two callees
+# differ in one digit, and a .pyc stamped with the same second and size would be reused.
+CHILD = textwrap.dedent(
+    """
+    import importlib, sys
+    sys.dont_write_bytecode = True
+    for d, drop in zip(sys.argv[1::2], sys.argv[2::2]):
+        sys.path.insert(0, d)
+        got = []
+        for value in (1, 2):
+            with open(d + "/callee.py", "w") as f:
+                f.write({callee!r}.format(value=value))
+            for name in ("caller", "callee"):
+                sys.modules.pop(name, None)
+            importlib.invalidate_caches()
+            got.append(importlib.import_module("caller").g())
+        sys.path.remove(d)
+        print(drop, *got)
+    """
+).format(callee=CALLEE)
+
+
+def _run_all(tmp_path, drops) -> dict[bool, list[int]]:
+    """``{drop: [g() with callee 1, g() with callee 2 after the edit]}`` from one child."""
+    argv = []
+    for drop in drops:
+        d = tmp_path / f"drop_{drop}"
+        d.mkdir()
+        (d / "caller.py").write_text(CALLER.format(drop=drop))
+        argv += [str(d), str(drop)]
     env = os.environ | {
         "NUMBA_CACHE_DIR": str(tmp_path / "cache"),
-        "PYTHONPATH": os.pathsep.join([str(tmp_path), *sys.path]),
+        "PYTHONPATH": os.pathsep.join(sys.path),
     }
     out = subprocess.run(
-        [sys.executable, "-c", "import caller; print(caller.g())"],
+        [sys.executable, "-c", CHILD, *argv],
         cwd=tmp_path,
         env=env,
         capture_output=True,
@@ -44,11 +72,11 @@ def _run(tmp_path, value: int, drop: bool) -> int:
         timeout=300,
     )
     assert out.returncode == 0, out.stderr
-    return int(out.stdout.split()[-1])
+    rows = [line.split() for line in out.stdout.splitlines()]
+    return {row[0] == "True": [int(v) for v in row[1:]] for row in rows}
 
 
-@pytest.mark.parametrize("drop", [False, True])
-def test_a_changed_callee_is_recompiled_only_with_the_drop(tmp_path, drop):
-    assert _run(tmp_path, 1, drop) == 1
+def test_a_changed_callee_is_recompiled_only_with_the_drop(tmp_path):
+    got = _run_all(tmp_path, (False, True))
     # a new callee: numba alone serves the caller's stale machine code from its cache
-    assert _run(tmp_path, 2, drop) == (2 if drop else 1)
+    assert got == {False: [1, 1], True: [1, 2]}

@@ -15,8 +15,6 @@ import json
 import os
 import pickle
 import shlex
-import subprocess
-import sys
 import tempfile
 import zipfile
 from pathlib import Path
@@ -32,6 +30,7 @@ hypothesis = pytest.importorskip("hypothesis")
 import gymnasium as gym  # noqa: E402
 from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
+from hypothesis_profiles import examples  # noqa: E402
 from stable_baselines3 import PPO  # noqa: E402
 
 import agents  # noqa: E402
@@ -157,12 +156,18 @@ def test_load_policy_refuses_a_zip_without_trust(evil_zip):
     ],
     ids=["evaluate", "plots", "import", "export", "check"],
 )
-def test_every_command_line_refuses_the_zip(evil_zip, argv):
+def test_every_command_line_refuses_the_zip(evil_zip, argv, capsys):
+    # ``main(argv)`` of each module in this process: a payload that ran would touch the marker
+    # here just as in a child process.
+    import importlib
+
     evil, marker = evil_zip
-    cmd = [sys.executable, "-m"] + [a.format(zip=evil, dir=evil.parent) for a in argv]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=600)
-    assert out.returncode != 0
-    assert "--trust-pickle" in out.stderr and "runs" in out.stderr
+    module, *args = (a.format(zip=evil, dir=evil.parent) for a in argv)
+    with pytest.raises(SystemExit) as e:
+        importlib.import_module(module).main(args)
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert "--trust-pickle" in err and "runs" in err and "Traceback" not in err
     assert not marker.exists()
     assert not (evil.parent / "figs").exists() and not (evil.parent / "converted.json").exists()
 
@@ -495,7 +500,7 @@ def test_save_policy_is_atomic_and_leaves_no_temporary_files(tmp_path, pristine)
 
 # MODEL_SAFETY_EXAMPLES=2000 for a longer search.
 PROPS = settings(
-    max_examples=int(os.environ.get("MODEL_SAFETY_EXAMPLES", "60")),
+    max_examples=int(os.environ.get("MODEL_SAFETY_EXAMPLES", examples(60))),
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture],
 )

@@ -7,8 +7,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import shlex
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -214,12 +212,13 @@ def test_bad_arguments_raise_clear_errors(tmp_path, kw, match):
     assert not any(tmp_path.iterdir())  # nothing was written
 
 
-def test_command_line_reports_bad_arguments_without_a_traceback():
-    cmd = [sys.executable, "-m", "agents.ppo", "--num-envs", "0"]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert out.returncode != 0
-    assert "num_envs must be a whole number >= 1" in out.stderr
-    assert "Traceback" not in out.stderr
+def test_command_line_reports_bad_arguments_without_a_traceback(capsys):
+    with pytest.raises(SystemExit) as e:
+        P.main(["--num-envs", "0"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2, err
+    assert err.startswith("agents.ppo: error: ") and "num_envs must be a whole number >= 1" in err
+    assert "Traceback" not in err
 
 
 def test_the_command_line_reads_every_field_and_its_help(capsys):

@@ -201,7 +201,8 @@ def _synthetic_wide(ell: int | None, theta: float = 10.0, lys=(5, 10, 20, 40, 80
     return out
 
 
-@pytest.mark.parametrize("ell", [20, 40, None])
+# 20 and None (a length, and none) in the fast tier; 40 (the same path, a longer length) is slow
+@pytest.mark.parametrize("ell", [20, pytest.param(40, marks=pytest.mark.slow), None])
 def test_the_ell_tests_find_a_planted_length_and_no_other(ell):
     tests = fig_localisation.tests_of(_synthetic_wide(ell), n_boot=6)
     assert tests["crude_fit"]["ell"] == ell
@@ -242,15 +243,19 @@ def test_quick_preset_makes_every_figure(tmp_path):
 
 
 def test_durable_sweep_path_equals_the_direct_runs_and_resumes(tmp_path):
-    """The paper preset's path (one durable sweep, here on a loopback LocalCluster) gives the
-    same ensembles as running each spec directly; a rerun computes nothing."""
+    """The paper preset's path (one durable sweep, here on an in-process Dask cluster of two
+    one-thread workers: the sweep's path is under test, not the worker processes, which
+    tests/test_sweep.py covers) gives the same ensembles as running each spec directly; a
+    rerun computes nothing."""
     pytest.importorskip("dask.distributed")
-    from core.ensemble import open_client
+    from dask.distributed import Client, LocalCluster
 
     direct = tmp_path / "direct"
     R.reproduce(["fig6"], "tiny", direct, progress=False, log=lambda s: None)
     swept = tmp_path / "swept"
-    with open_client("local", workers=2) as client:
+    cluster = LocalCluster(n_workers=2, threads_per_worker=1, processes=False,
+                           dashboard_address=None)  # fmt: skip
+    with cluster, Client(cluster) as client:
         R.reproduce(["fig6"], "tiny", swept, progress=False, log=lambda s: None, client=client)
     keys = json.loads((direct / "metrics.json").read_text())["targets"]["fig6"]["runs"]
     for key in keys:

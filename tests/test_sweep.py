@@ -66,10 +66,15 @@ def test_run_ensemble_on_a_local_cluster_is_bit_identical():
     kw = dict(observables=("avrho", "hamming", "activity", "snapshots"), snapshot_samples=3)
     ref = core.run_ensemble(cfg, 500, 7, 2, **kw)
     with open_client("local", workers=2) as client:
+        # docs/cluster.md: the local cluster listens on loopback only, nothing on the network
+        info = client.scheduler_info()
+        addresses = [info["address"], *info["workers"]]
+        assert len(addresses) == 3 and all(a.startswith("tcp://127.0.0.1:") for a in addresses)
         got = core.run_ensemble(cfg, 500, 7, 2, client=client, **kw)
     _assert_same(got, ref)
 
 
+@pytest.mark.slow  # 16 chunks long enough to kill a worker mid-run (~6 s quiet, 55 s loaded)
 def test_sweep_survives_a_worker_killed_mid_run_and_keeps_finished_chunks(tmp_path):
     spec = dict(
         SWEEP,

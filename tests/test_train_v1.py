@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +28,8 @@ from agents.train import (  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 V1 = "ShearBand-v1"
-# A tiny run: 8 x 8 lattices (a budget of 6 steps), 8 lattices x 12 steps a rollout, 384 steps.
+# A tiny run: 8 x 8 lattices (a budget of 6 steps), 8 lattices x 12 steps a rollout, 192 steps
+# (two rollouts, two updates), evaluated at 96 and 192 steps.
 TINY_HP = ["n_envs=8", "n_steps=12", "batch_size=32", "n_epochs=2"]
 
 
@@ -38,10 +37,10 @@ def tiny_args(tmp_path: Path, **kw) -> Args:
     base = dict(
         env_id=V1,
         lattice="8x8",
-        total_timesteps=384,
+        total_timesteps=192,
         hp=list(TINY_HP),
         n_eval_episodes=2,
-        eval_freq=192,
+        eval_freq=96,
         run_root=str(tmp_path / "runs"),
         progress_bar=False,
         tensorboard=False,
@@ -69,7 +68,7 @@ def test_tiny_v1_training_saves_a_safe_model_that_acts_as_the_sb3_policy(tmp_pat
     cfg = yaml.safe_load((run_dir / "config.yaml").read_text())
     assert cfg["env_id"] == V1 and cfg["max_episode_steps"] is None
     assert cfg["env_kwargs"] == {"lookahead": True, "ly": 8, "lx": 8}
-    assert cfg["trained_timesteps"] >= 384
+    assert cfg["trained_timesteps"] >= 192
     side = loads_strict((tmp_path / "m" / "sb3_v1_tiny.json").read_text())
     assert side["env"] == {"id": V1, "kwargs": {"lookahead": True, "ly": 8, "lx": 8}}
     assert side["policy"]["kind"] == "sb3_actor_critic"
@@ -116,10 +115,14 @@ def test_a_bad_v1_hyperparameter_is_refused_before_the_work(tmp_path, hp, words)
     assert not (tmp_path / "runs").exists()
 
 
-def test_v1_cli_reports_a_bad_hp_and_exits(tmp_path):
-    cmd = [sys.executable, "-m", "agents.train", "--env-id", V1, "--lattice", "8x8"]
-    cmd += ["--run-root", str(tmp_path / "runs"), "--hp", "gamma=2"]
-    out = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True, timeout=120)
-    assert out.returncode == 2
-    assert "agents.train: error: hyperparameter gamma must be a number in (0, 1]" in out.stderr
+def test_v1_cli_reports_a_bad_hp_and_exits(tmp_path, capsys):
+    from agents.train import main
+
+    argv = ["--env-id", V1, "--lattice", "8x8", "--run-root", str(tmp_path / "runs")]
+    with pytest.raises(SystemExit) as e:
+        main([*argv, "--hp", "gamma=2"])
+    err = capsys.readouterr().err
+    assert e.value.code == 2
+    assert "agents.train: error: hyperparameter gamma must be a number in (0, 1], got 2\n" in err
+    assert "Traceback" not in err
     assert not (tmp_path / "runs").exists()
