@@ -540,7 +540,9 @@ def format_table(result: dict[str, Any]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(
+        prog=_cli.prog("agents.evaluate"), description=__doc__.splitlines()[0]
+    )
     ap.add_argument(
         "model", help="NAME.safetensors (with NAME.json); an SB3 .zip needs --trust-pickle"
     )

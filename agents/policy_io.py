@@ -684,8 +684,10 @@ def __getattr__(name: str) -> Any:
 
 
 def main(argv: list[str] | None = None) -> None:
+    from agents import _cli  # the program name: `shearband models` when run through it
+
     ap = argparse.ArgumentParser(
-        prog="python -m agents.policy_io",
+        prog=_cli.prog("agents.policy_io"),
         description="Model files: export to / import from Stable-Baselines3 zips, check.",
         epilog="A NAME.safetensors + NAME.json model never runs code when loaded. An SB3 .zip is "
         "a pickle: reading it (import, --trust-pickle) RUNS ANY CODE IT CONTAINS. Outputs are "

@@ -43,7 +43,10 @@ FORWARDS = {
 }
 # the modules whose parser takes the program name it is given (agents._cli.prog); the others
 # keep their own (see the report of issue 20)
-NAMED = {("train", "sb3"), ("train", "ppo"), ("plot-agents", "v0"), ("plot-agents", "v1")}
+NAMED = {
+    ("train", "sb3"), ("train", "ppo"), ("plot-agents", "v0"), ("plot-agents", "v1"),
+    ("evaluate",), ("models",),
+}  # fmt: skip
 IDS = [" ".join(k) for k in FORWARDS]
 
 
