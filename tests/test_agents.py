@@ -56,6 +56,9 @@ def tiny_args(tmp_path: Path, **kw) -> Args:
     return Args(**(base | kw))
 
 
+# slow (~3 s): an SB3 training through the command line; the fast tier trains SB3 once
+# in tests/test_train_v1.py
+@pytest.mark.slow
 def test_smoke_training_command_line_writes_the_run_directory(tmp_path, capsys, caplog):
     # ``main(argv)`` in this process: the same parsing, checks, logging and output as
     # ``python -m agents.train`` (the console script itself: tests/test_cli.py).

@@ -453,6 +453,8 @@ def test_a_file_that_is_not_an_npz_is_called_what_it_is(tmp_path, capsys, conten
     assert "pickle" not in err
 
 
+# slow (~2.3 s): a tmpfs filled to the brim; the fast tier keeps the other export errors
+@pytest.mark.slow
 def test_a_full_disk_during_export_is_one_clean_line_and_leaves_no_partial_file(tmp_path):
     """A full tmpfs: the export was a segmentation fault after HDF5's internal dump, and left
     its temporary file behind."""
