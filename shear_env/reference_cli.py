@@ -134,6 +134,10 @@ def _env_kwargs(text: str) -> dict[str, Any]:
     return kw
 
 
+#: searches that cost 1,000-70,000 times greedy's compute per episode: run only when named
+EXPENSIVE = ("beam16", "beam64", "rollout_planner")
+
+
 def _policy_list(text: str) -> list[str]:
     names = [p for p in text.replace(",", " ").split() if p]
     bad = [p for p in names if p not in POLICIES]
@@ -182,7 +186,14 @@ def build_parser() -> argparse.ArgumentParser:
     ap.add_argument("--ly", type=count_arg(2, MAX_SIDE), default=16, help="rows, >= 2")
     ap.add_argument("--options", type=_options, default={}, help="rho_init=X,stress_limit=L")
     ap.add_argument("--env-kwargs", type=_env_kwargs, default={}, help="other env keywords")
-    ap.add_argument("--policies", type=_policy_list, default=None, help="names, comma separated")
+    ap.add_argument(
+        "--policies",
+        type=_policy_list,
+        default=None,
+        help="names, comma separated (default: all but the expensive searches "
+        f"{', '.join(EXPENSIVE)}, which run only when named: minutes per 200 episodes on "
+        "16 x 16, up to an hour on 32 x 32)",
+    )
     ap.add_argument(
         "--horizon", type=count_arg(1), default=None, help="cap the planner's rollouts (steps)"
     )
@@ -371,7 +382,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{len(args.seeds)} (the number of --seeds)"
         )
     allowed = POLICIES if args.env == ENV_V1 else V0_POLICIES
-    names = args.policies or list(allowed)
+    names = args.policies or [p for p in allowed if p not in EXPENSIVE]
     bad = [p for p in names if p not in allowed]
     if bad:
         ap.error(f"policy(ies) {bad} do not apply to {args.env}; allowed: {', '.join(allowed)}")

@@ -303,3 +303,18 @@ def test_agents_evaluate_refuses_mixed_and_tuning_seeds(capsys):
         assert e.value.code == 2
         err = capsys.readouterr().err
         assert words in err and "Traceback" not in err, err
+
+
+def test_the_expensive_searches_run_only_when_named(tmp_path, capsys):
+    """The default policy list is every v1 policy but ``reference_cli.EXPENSIVE`` (beams and
+    the rollout over the planner: minutes to an hour per table); named, they run."""
+    from shear_env import reference, reference_cli
+
+    argv = ["--lx", "4", "--ly", "4", "--seeds", "100:102", "--tune-seeds", "0:2", "--json",
+            "--no-progress"]  # fmt: skip
+    assert reference_cli.main(argv) == 0
+    run = json.loads(capsys.readouterr().out)
+    ran = set(run["per_seed"]["policies"])
+    assert ran == set(reference.POLICIES) - set(reference_cli.EXPENSIVE)
+    assert reference_cli.main([*argv, "--policies", "greedy,beam16"]) == 0
+    assert set(json.loads(capsys.readouterr().out)["per_seed"]["policies"]) == {"greedy", "beam16"}
