@@ -972,7 +972,7 @@ def test_a_security_object_reaches_the_dask_client():
         with E.open_client(scheduler=lc.scheduler_address, timeout=10) as client:
             assert client.scheduler_info()["address"] == lc.scheduler_address
         sec = Security(require_encryption=True)
-        with pytest.raises((RuntimeError, ValueError), match="encryption required"):
+        with pytest.raises(ValueError, match="encryption required.*needs a tls:// scheduler"):
             with E.open_client(scheduler=lc.scheduler_address, timeout=10, security=sec):
                 pass
 

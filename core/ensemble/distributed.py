@@ -295,7 +295,10 @@ def _connect(address: str, timeout: float, security):
     from dask.distributed import Client
 
     t0 = time.monotonic()
-    _probe(address, timeout, security)
+    try:
+        _probe(address, timeout, security)
+    except RuntimeError as refusal:  # distributed's, e.g. "encryption required" on tcp://
+        raise _refused(address, refusal) from None
     left = max(1.0, timeout - (time.monotonic() - t0))
     box: dict = {}
 
@@ -318,9 +321,22 @@ def _connect(address: str, timeout: float, security):
         raise ValueError(
             f"no Dask scheduler answered at {address} within {timeout:g} s ({e})"
         ) from None
+    if isinstance(e, RuntimeError):
+        raise _refused(address, e) from None
     if e is not None:
         raise e
     return box["client"]
+
+
+def _refused(address: str, e: RuntimeError) -> ValueError:
+    """distributed's RuntimeError refusing a connection (a ``Security`` that requires
+    encryption, given a plain ``tcp://`` address) as the ValueError the commands report."""
+    hint = (
+        "; a Security that requires encryption needs a tls:// scheduler address"
+        if "encryption" in str(e) and address.startswith("tcp://")
+        else ""
+    )
+    return ValueError(f"cannot connect to the Dask scheduler at {address}: {e}{hint}")
 
 
 def check_local_workers(workers: int) -> int:
