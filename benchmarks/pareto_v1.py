@@ -15,9 +15,9 @@ timed: ``decision_ms`` is wall time inside ``policy.act`` per episode, ``decisio
 process CPU time.
 
 ``figure`` draws ``docs/figures/v1_pareto.png``: per lattice, the normalised mean (planner = 1,
-noop = 0; 95 % interval by the delta method on the per-seed returns) against the decision-time
-compute per episode in multiples of greedy's (``21 * budget`` band searches; log axis; policies
-with no band search at the left edge), the Pareto front marked. It reads
+noop = 0; 95 % stratified bootstrap interval, the tables' ``shear_env.scoring.score``) against
+the decision-time compute per episode in multiples of greedy's (``21 * budget`` band searches;
+log axis; policies with no band search at the left edge), the Pareto front marked. It reads
 ``benchmarks/results/reference_v1_fresh.json`` (``python -m shear_env.reference``) and
 ``benchmarks/results/search_v1.json``, whichever exist (the fresh reference file first for a
 policy in both), and the learned agents' ``agents/models/*.eval.json`` (their compute: the
@@ -183,6 +183,15 @@ def norm_ci(ret, noop, plan) -> tuple[float, float]:
     return r, float(d.std(ddof=1) / math.sqrt(d.size))
 
 
+def boot_ci(returns: dict[str, list]) -> dict[str, list]:
+    """Each policy's 95 % interval of the normalised mean, the stratified bootstrap of the
+    benchmark's tables (``shear_env.scoring.score``), so the figure and the tables agree."""
+    from shear_env import scoring
+
+    scores = scoring.score({k: np.asarray(v, np.float64) for k, v in returns.items()})
+    return {k: v["normalised_mean"]["ci"] for k, v in scores["policies"].items()}
+
+
 def _points_from_run(run: dict, source: str) -> tuple[str, list[dict]]:
     cfg = run["config"]
     lattice = f"{cfg.get('lx', 16)}x{cfg.get('ly', 16)}"
@@ -193,12 +202,14 @@ def _points_from_run(run: dict, source: str) -> tuple[str, list[dict]]:
     out = []
     if "noop" not in per or "planner" not in per:
         return lattice, out
+    ci = boot_ci({k: v["return"] for k, v in per.items()})
     for name, row in pol.items():
         comp = row.get("compute")
         if name not in per:
             continue
         m, se = norm_ci(per[name]["return"], per["noop"]["return"], per["planner"]["return"])
-        out.append({"name": name, "norm": m, "se": se, "n": len(per[name]["return"]),
+        out.append({"name": name, "norm": m, "se": se, "ci": ci.get(name),
+                    "n": len(per[name]["return"]),
                     "x": None if comp is None else comp["x_greedy"], "source": source,
                     "cpu_ms": None if comp is None else comp.get("decision_cpu_ms_per_episode"),
                     "learned": False})  # fmt: skip
@@ -216,11 +227,12 @@ def _agent_points() -> dict[str, list[dict]]:
         if not all(k in ret for k in ("ppo", "noop", "planner")):
             continue
         m, se = norm_ci(ret["ppo"], ret["noop"], ret["planner"])
+        ci = boot_ci({k: ret[k] for k in ("ppo", "noop", "planner")})["ppo"]
         comp = d["default"].get("policies", {}).get("ppo", {}).get("compute")
         x = comp["x_greedy"] if comp else (1.0 if kw.get("lookahead") else 0.0)
         lattice = f"{kw.get('lx', 16)}x{kw.get('ly', 16)}"
         name = path.name.removesuffix(".eval.json")
-        out.setdefault(lattice, []).append({"name": name, "norm": m, "se": se, "x": x,
+        out.setdefault(lattice, []).append({"name": name, "norm": m, "se": se, "ci": ci, "x": x,
                                             "n": len(ret["ppo"]), "source": _rel(path),
                                             "learned": True})  # fmt: skip
     return out
@@ -309,7 +321,9 @@ def figure(args) -> int:
         for p in shown:
             x = max(p["x"], ZERO_X)
             color = "tab:red" if p["learned"] else ("tab:blue" if p["name"] in on else "0.45")
-            ax.errorbar(x, p["norm"], yerr=1.96 * p["se"], fmt="s" if p["learned"] else "o",
+            lo, hi = p.get("ci") or (p["norm"] - 1.96 * p["se"], p["norm"] + 1.96 * p["se"])
+            yerr = [[max(p["norm"] - lo, 0.0)], [max(hi - p["norm"], 0.0)]]
+            ax.errorbar(x, p["norm"], yerr=yerr, fmt="s" if p["learned"] else "o",
                         color=color, ms=5, capsize=2, lw=1)  # fmt: skip
             ax.annotate(p["name"].removeprefix("ShearBand-v1_"), (x, p["norm"]), fontsize=7,
                         xytext=(x * 1.25, labels[id(p)]), color=color, va="center",
